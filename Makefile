@@ -1,0 +1,51 @@
+# gravelfoam: every target installs what it needs, idempotently.
+#   make case   - set up, then generate, run and post-process the default scene pair
+#   make test   - set up, then run the whole test suite
+#   make bench  - speed-against-error benchmarks (bench/)
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+VENV_STAMP := $(VENV)/.installed
+SCENES ?= scenes/quick_spheres.toml scenes/quick_gravel.toml
+OUT ?= out
+PYTEST_ARGS ?=
+
+.PHONY: setup venv openfoam case test bench bench-dem lint format clean
+
+setup: venv openfoam
+
+$(VENV_STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $@
+
+venv: $(VENV_STAMP)
+
+# OpenFOAM (Debian package), its matching source headers + wmake, and the coupled solver.
+openfoam: venv
+	$(PY) -m coupling.foam_setup
+
+case: setup
+	$(VENV)/bin/gravelfoam case $(SCENES) --out $(OUT)
+
+test: setup
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+bench: setup
+	$(PY) bench/run_all.py
+
+bench-dem: venv
+	$(PY) bench/bench_dem.py
+
+lint: venv
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+format: venv
+	$(VENV)/bin/ruff format .
+	$(VENV)/bin/ruff check --fix .
+
+clean:
+	rm -rf build $(OUT) .pytest_cache

@@ -1,0 +1,1 @@
+"""Scene configuration, OpenFOAM environment and runner, exchange protocol, coupled driver, CLI."""

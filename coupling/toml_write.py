@@ -1,0 +1,160 @@
+"""A small TOML 1.0 writer for plain nested data (the standard library only reads TOML).
+
+It writes what :func:`coupling.config.scene_to_dict` produces: nested ``dict`` with ``str``
+keys, and values that are ``bool``, ``int``, ``float``, ``str``, lists of those, lists of lists
+(vectors) and lists of dicts. Layout:
+
+* a dict's plain values come first, then each nested dict as a ``[section]`` header;
+* lists are inline arrays; dicts inside lists are inline tables, one per line when the list
+  holds more than one of them (TOML inline tables must stay on one line);
+* ``None`` values are left out (TOML has no null): a missing key means "not set";
+* floats are written with :func:`repr`, which round-trips every finite double exactly, and
+  ``inf``/``nan`` with TOML's own spellings.
+
+Anything else (numpy scalars, tuples of mixed data, sets ...) raises :class:`TypeError`, so a
+caller cannot silently write a value that would read back differently.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+_ESCAPES = {
+    '"': '\\"',
+    "\\": "\\\\",
+    "\b": "\\b",
+    "\t": "\\t",
+    "\n": "\\n",
+    "\f": "\\f",
+    "\r": "\\r",
+}
+
+
+def _key(name: object) -> str:
+    """Return ``name`` as a TOML key: bare when it can be, a quoted string otherwise."""
+    if not isinstance(name, str):
+        raise TypeError(f"TOML keys must be str, got {type(name).__name__}: {name!r}")
+    return name if _BARE_KEY.fullmatch(name) else _string(name)
+
+
+def _string(text: str) -> str:
+    """Return ``text`` as a TOML basic string with the required escapes."""
+    out = []
+    for ch in text:
+        if ch in _ESCAPES:
+            out.append(_ESCAPES[ch])
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04X}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _float(x: float) -> str:
+    """Return ``x`` as a TOML float that reads back bit-identical (``-0.0`` included)."""
+    if math.isnan(x):
+        return "nan"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    text = repr(float(x))
+    if "e" not in text and "." not in text:
+        text += ".0"
+    return text
+
+
+def _value(value: object) -> str:
+    """Return an inline TOML value for a scalar, list or (inline) dict."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return _float(value)
+    if isinstance(value, str):
+        return _string(value)
+    if isinstance(value, list):
+        items = [_value(v) for v in value if v is not None]
+        if len(items) > 1 and all(isinstance(v, Mapping) for v in value):
+            return "[\n" + "".join(f"    {item},\n" for item in items) + "]"
+        return "[" + ", ".join(items) + "]"
+    if isinstance(value, Mapping):
+        parts = [f"{_key(k)} = {_value(v)}" for k, v in value.items() if v is not None]
+        return "{ " + ", ".join(parts) + " }" if parts else "{}"
+    raise TypeError(f"cannot write {type(value).__name__} to TOML: {value!r}")
+
+
+def _table(data: Mapping, prefix: tuple[str, ...], lines: list[str]) -> None:
+    """Append the lines of table ``data`` (at dotted path ``prefix``) to ``lines``."""
+    subtables = []
+    for name, value in data.items():
+        if value is None:
+            continue
+        if isinstance(value, Mapping):
+            subtables.append((name, value))
+        else:
+            lines.append(f"{_key(name)} = {_value(value)}")
+    for name, value in subtables:
+        path = (*prefix, name)
+        lines.append("")
+        lines.append("[" + ".".join(_key(p) for p in path) + "]")
+        _table(value, path, lines)
+
+
+def dumps_toml(data: Mapping, header: str = "") -> str:
+    """Serialise nested plain data to TOML text.
+
+    Parameters
+    ----------
+    data : Mapping
+        Top-level table: str keys; values as described in the module docstring.
+    header : str, optional
+        Comment text put at the top, one ``# `` line per line of text.
+
+    Returns
+    -------
+    str
+        TOML document ending in a newline.
+
+    Raises
+    ------
+    TypeError
+        For a key that is not a str or a value of a type TOML cannot hold unambiguously.
+    """
+    lines = [f"# {line}".rstrip() for line in header.splitlines()]
+    _table(data, (), lines)
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically: a temporary file in the same folder, then rename.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination file; its folder must exist.
+    text : str
+        Content, written as UTF-8.
+
+    Returns
+    -------
+    pathlib.Path
+        The destination path.
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

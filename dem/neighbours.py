@@ -1,0 +1,358 @@
+"""Linked cells and a Verlet half list with a skin, and contact history across rebuilds.
+
+The list holds every sphere pair (i < j, different bodies) whose gap is below the skin,
+in CSR form: ``row_start`` (S + 1,) and ``neighbours`` (P,), j ascending within each row.
+It is rebuilt when some sphere has moved more than half the skin since the last build, so
+no contact can be missed in between. Periodicity along y uses the minimum image.
+
+The contact history of the old list is carried to the new one by a merge of the two sorted
+rows (history of pairs that are no longer listed is dropped: they are apart by more than
+the skin, so their springs were already zero).
+"""
+
+import math
+
+import numpy as np
+from numba import prange
+
+from dem.jit import kernel, parallel_kernel
+
+
+@kernel
+def _cell_of(x, y, z, lower, inv_cell, n_cells, period_y):
+    cx = int(math.floor((x - lower[0]) * inv_cell[0]))
+    yy = y - lower[1]
+    if period_y > 0.0:
+        yy -= period_y * math.floor(yy / period_y)
+    cy = int(math.floor(yy * inv_cell[1]))
+    cz = int(math.floor((z - lower[2]) * inv_cell[2]))
+    cx = min(max(cx, 0), n_cells[0] - 1)
+    cy = min(max(cy, 0), n_cells[1] - 1)
+    cz = min(max(cz, 0), n_cells[2] - 1)
+    return cx, cy, cz
+
+
+@kernel
+def bin_spheres(sph_pos, lower, inv_cell, n_cells, period_y, cell_start, cell_items):
+    """Counting sort of spheres into cells (cell index = (cz * ny + cy) * nx + cx).
+
+    Parameters
+    ----------
+    sph_pos : ndarray, shape (S, 3)
+    lower : ndarray, shape (3,)
+        Lower corner of the grid, m.
+    inv_cell : ndarray, shape (3,)
+        Inverse cell sizes, 1/m.
+    n_cells : ndarray, shape (3,), int64
+    period_y : float
+    cell_start : ndarray, shape (C + 1,), int64
+        Output: offsets into ``cell_items``.
+    cell_items : ndarray, shape (S,), int64
+        Output: sphere indices grouped by cell.
+    """
+    n = sph_pos.shape[0]
+    n_total = n_cells[0] * n_cells[1] * n_cells[2]
+    cell_of = np.empty(n, dtype=np.int64)
+    counts = np.zeros(n_total + 1, dtype=np.int64)
+    for s in range(n):
+        cx, cy, cz = _cell_of(
+            sph_pos[s, 0], sph_pos[s, 1], sph_pos[s, 2], lower, inv_cell, n_cells, period_y
+        )
+        c = (cz * n_cells[1] + cy) * n_cells[0] + cx
+        cell_of[s] = c
+        counts[c + 1] += 1
+    for c in range(n_total):
+        counts[c + 1] += counts[c]
+    for c in range(n_total + 1):
+        cell_start[c] = counts[c]
+    for s in range(n):
+        c = cell_of[s]
+        cell_items[counts[c]] = s
+        counts[c] += 1
+
+
+@parallel_kernel
+def _scan_pairs(
+    sph_pos,
+    sph_radius,
+    sph_body,
+    lower,
+    inv_cell,
+    n_cells,
+    period_y,
+    skin,
+    cell_start,
+    cell_items,
+    row_start,
+    neighbours,
+    count_only,
+    counts,
+):
+    n = sph_pos.shape[0]
+    ny_off = 3 if n_cells[1] >= 3 else n_cells[1]
+    for i in prange(n):
+        xi = sph_pos[i, 0]
+        yi = sph_pos[i, 1]
+        zi = sph_pos[i, 2]
+        ri = sph_radius[i]
+        bi = sph_body[i]
+        cx, cy, cz = _cell_of(xi, yi, zi, lower, inv_cell, n_cells, period_y)
+        k = 0
+        base = 0 if count_only else row_start[i]
+        for oz in range(-1, 2):
+            z_c = cz + oz
+            if z_c < 0 or z_c >= n_cells[2]:
+                continue
+            for oy_i in range(ny_off):
+                oy = oy_i - 1 if ny_off == 3 else oy_i
+                y_c = cy + oy
+                if period_y > 0.0:
+                    y_c = y_c % n_cells[1]
+                elif y_c < 0 or y_c >= n_cells[1]:
+                    continue
+                for ox in range(-1, 2):
+                    x_c = cx + ox
+                    if x_c < 0 or x_c >= n_cells[0]:
+                        continue
+                    c = (z_c * n_cells[1] + y_c) * n_cells[0] + x_c
+                    for q in range(cell_start[c], cell_start[c + 1]):
+                        j = cell_items[q]
+                        if j <= i or sph_body[j] == bi:
+                            continue
+                        dx = sph_pos[j, 0] - xi
+                        dy = sph_pos[j, 1] - yi
+                        dz = sph_pos[j, 2] - zi
+                        if period_y > 0.0:
+                            dy -= period_y * np.rint(dy / period_y)
+                        cut = ri + sph_radius[j] + skin
+                        if dx * dx + dy * dy + dz * dz < cut * cut:
+                            if not count_only:
+                                neighbours[base + k] = j
+                            k += 1
+        if count_only:
+            counts[i] = k
+        else:
+            # insertion sort of the row (rows are short)
+            for a in range(base + 1, base + k):
+                v = neighbours[a]
+                b = a - 1
+                while b >= base and neighbours[b] > v:
+                    neighbours[b + 1] = neighbours[b]
+                    b -= 1
+                neighbours[b + 1] = v
+
+
+@parallel_kernel
+def carry_history(old_start, old_nbr, old_hist, new_start, new_nbr, new_hist):
+    """Copy the history of pairs present in both lists (rows sorted, same sphere indexing).
+
+    Parameters
+    ----------
+    old_start, old_nbr, old_hist : ndarray
+        Old CSR list and its history (P_old, H).
+    new_start, new_nbr : ndarray
+        New CSR list.
+    new_hist : ndarray, shape (P_new, H)
+        Output, zero where the pair is new.
+    """
+    n = new_start.shape[0] - 1
+    h = new_hist.shape[1]
+    for i in prange(n):
+        a = old_start[i]
+        a_end = old_start[i + 1]
+        for p in range(new_start[i], new_start[i + 1]):
+            j = new_nbr[p]
+            while a < a_end and old_nbr[a] < j:
+                a += 1
+            if a < a_end and old_nbr[a] == j:
+                for k in range(h):
+                    new_hist[p, k] = old_hist[a, k]
+            else:
+                for k in range(h):
+                    new_hist[p, k] = 0.0
+
+
+@kernel
+def remap_history(old_start, old_nbr, old_hist, new_index, n_new):
+    """Re-index the active contacts of an old list after spheres were renumbered.
+
+    Parameters
+    ----------
+    old_start, old_nbr, old_hist : ndarray
+        Old CSR list in the old numbering and its history (P, H).
+    new_index : ndarray, shape (S,), int64
+        New number of each old sphere.
+    n_new : int
+        Number of spheres.
+
+    Returns
+    -------
+    tuple of ndarray
+        (row_start (S + 1,), neighbours (Q,), hist (Q, H)) of the active contacts (non-zero
+        history) in the new numbering, rows sorted, ready for :func:`carry_history`.
+    """
+    h = old_hist.shape[1]
+    n_old = old_start.shape[0] - 1
+    active = 0
+    for p in range(old_nbr.shape[0]):
+        for k in range(h):
+            if old_hist[p, k] != 0.0:
+                active += 1
+                break
+    a_arr = np.empty(active, dtype=np.int64)
+    b_arr = np.empty(active, dtype=np.int64)
+    src = np.empty(active, dtype=np.int64)
+    sign = np.empty(active, dtype=np.float64)
+    q = 0
+    for i in range(n_old):
+        for p in range(old_start[i], old_start[i + 1]):
+            nz = False
+            for k in range(h):
+                if old_hist[p, k] != 0.0:
+                    nz = True
+                    break
+            if not nz:
+                continue
+            a = new_index[i]
+            b = new_index[old_nbr[p]]
+            if a < b:
+                a_arr[q] = a
+                b_arr[q] = b
+                sign[q] = 1.0
+            else:
+                a_arr[q] = b
+                b_arr[q] = a
+                sign[q] = -1.0  # i and j swap roles: the history vectors flip
+            src[q] = p
+            q += 1
+    order = np.argsort(a_arr * n_new + b_arr)
+    row_start = np.zeros(n_new + 1, dtype=np.int64)
+    for q in range(active):
+        row_start[a_arr[q] + 1] += 1
+    for i in range(n_new):
+        row_start[i + 1] += row_start[i]
+    nbr = np.empty(active, dtype=np.int32)
+    hist = np.empty((active, h), dtype=np.float64)
+    for r in range(active):
+        q = order[r]
+        nbr[r] = b_arr[q]
+        for k in range(h):
+            hist[r, k] = sign[q] * old_hist[src[q], k]
+    return row_start, nbr, hist
+
+
+@parallel_kernel
+def max_displacement_sq(sph_pos, ref_pos, period_y):
+    """Largest squared displacement of any sphere since the reference positions, m^2."""
+    n = sph_pos.shape[0]
+    out = np.zeros(n)
+    for s in prange(n):
+        dx = sph_pos[s, 0] - ref_pos[s, 0]
+        dy = sph_pos[s, 1] - ref_pos[s, 1]
+        dz = sph_pos[s, 2] - ref_pos[s, 2]
+        if period_y > 0.0:
+            dy -= period_y * np.rint(dy / period_y)
+        out[s] = dx * dx + dy * dy + dz * dz
+    return out.max() if n > 0 else 0.0
+
+
+class VerletList:
+    """Owns the cell grid, the half list, its history and the rebuild trigger.
+
+    Parameters
+    ----------
+    lower, upper : array_like, shape (3,)
+        Grid box, m (spheres outside it are binned into the boundary cells: correct, only
+        slower).
+    max_diameter : float
+        Largest sphere diameter, m.
+    skin : float
+        Verlet skin, m.
+    period_y : float
+        Period along y (m), 0 if not periodic.
+    history_width : int
+        3 (tangential spring) or 6 (with rolling spring).
+    """
+
+    def __init__(self, lower, upper, max_diameter, skin, period_y, history_width):
+        self.lower = np.asarray(lower, dtype=np.float64)
+        upper = np.asarray(upper, dtype=np.float64)
+        self.skin = float(skin)
+        self.period_y = float(period_y)
+        cut = max_diameter + skin
+        extent = upper - self.lower
+        n = np.maximum(np.floor(extent / cut).astype(np.int64), 1)
+        if self.period_y > 0.0:
+            if self.period_y < 2.0 * cut:
+                raise ValueError(
+                    f"periodic width {self.period_y:.4g} m is below twice the neighbour "
+                    f"cut-off {cut:.4g} m (largest diameter + skin): widen the slice"
+                )
+        # cap the grid at ~8 M cells; coarser cells stay correct
+        while np.prod(n) > 8_000_000:
+            n = np.maximum(n // 2, 1)
+        self.n_cells = n
+        self.inv_cell = n / extent
+        self.cell_start = np.zeros(int(np.prod(n)) + 1, dtype=np.int64)
+        self.history_width = history_width
+        self.row_start = None
+        self.neighbours = np.zeros(0, dtype=np.int32)
+        self.hist = np.zeros((0, history_width))
+        self.ref_pos = None
+        self.n_builds = 0
+
+    def needs_rebuild(self, sph_pos):
+        """True when some sphere moved more than half the skin since the last build."""
+        if self.ref_pos is None or self.ref_pos.shape != sph_pos.shape:
+            return True
+        d2 = max_displacement_sq(sph_pos, self.ref_pos, self.period_y)
+        return d2 > (0.5 * self.skin) ** 2
+
+    def build(self, sph_pos, sph_radius, sph_body, new_index=None):
+        """Rebuild the list; ``new_index`` renumbers the old history after a spatial sort."""
+        n = sph_pos.shape[0]
+        items = np.empty(n, dtype=np.int64)
+        bin_spheres(
+            sph_pos,
+            self.lower,
+            self.inv_cell,
+            self.n_cells,
+            self.period_y,
+            self.cell_start,
+            items,
+        )
+        counts = np.zeros(n, dtype=np.int64)
+        dummy = np.zeros(0, dtype=np.int32)
+        start = np.zeros(n + 1, dtype=np.int64)
+        args = (
+            sph_pos,
+            sph_radius,
+            sph_body,
+            self.lower,
+            self.inv_cell,
+            self.n_cells,
+            self.period_y,
+            self.skin,
+            self.cell_start,
+            items,
+        )
+        _scan_pairs(*args, start, dummy, True, counts)
+        np.cumsum(counts, out=start[1:])
+        nbr = np.empty(int(start[-1]), dtype=np.int32)
+        _scan_pairs(*args, start, nbr, False, counts)
+        hist = np.empty((nbr.shape[0], self.history_width))
+        if self.row_start is None or self.row_start.shape[0] != n + 1 and new_index is None:
+            hist[:] = 0.0
+        else:
+            old = (self.row_start, self.neighbours, self.hist)
+            if new_index is not None:
+                old = remap_history(*old, np.asarray(new_index, dtype=np.int64), n)
+            carry_history(*old, start, nbr, hist)
+        self.row_start, self.neighbours, self.hist = start, nbr, hist
+        self.ref_pos = sph_pos.copy()
+        self.n_builds += 1
+
+    @property
+    def n_pairs(self):
+        """Number of listed pairs."""
+        return int(self.neighbours.shape[0])

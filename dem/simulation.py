@@ -1,0 +1,386 @@
+"""The DEM simulation object: owns the arrays and advances them step by step.
+
+One step (velocity Verlet with the rotational splitting of :mod:`dem.integrator`)::
+
+    kick(dt/2) -> drift(dt) -> walls/gate update -> place member spheres ->
+    rebuild the neighbour list if any sphere moved more than skin/2 (spatial sort every
+    ``sort_every`` rebuilds) -> contact forces (pairs, walls) -> body loads -> kick(dt/2)
+
+Fluid coupling enters through per-body arrays in user order: an explicit force and torque,
+and an implicit linear drag ``beta (u - v)`` (see :meth:`Simulation.set_fluid_loads`).
+"""
+
+import math
+
+import numba
+import numpy as np
+from numba import prange
+
+from dem.contact import pair_elastic_energy, pair_forces
+from dem.integrator import drift, gather_body_loads, kick, place_spheres, zero_buffers
+from dem.jit import parallel_kernel
+from dem.neighbours import VerletList
+from dem.walls import wall_elastic_energy, wall_forces, wall_table
+
+
+class ParticleFault(RuntimeError):
+    """A body got a non-finite state or a speed above the physical bound."""
+
+    def __init__(self, message, body_id, step, time):
+        super().__init__(message)
+        self.body_id = body_id
+        self.step = step
+        self.time = time
+
+
+@parallel_kernel
+def _max_speed_sq(vel):
+    out = np.empty(vel.shape[0])
+    for b in prange(vel.shape[0]):
+        v2 = vel[b, 0] ** 2 + vel[b, 1] ** 2 + vel[b, 2] ** 2
+        out[b] = v2 if v2 == v2 else np.inf  # NaN -> inf
+    return out
+
+
+class Simulation:
+    """A DEM run of rigid bodies made of spheres.
+
+    Parameters
+    ----------
+    bodies : dem.state.BodyState
+    spheres : dem.state.SphereTable
+    material : dem.material.ContactMaterial
+    dt : float
+        Time step, s.
+    domain_lower, domain_upper : array_like, shape (3,)
+        Box used for the cell grid and the periodic y bounds, m.
+    walls : sequence of dem.walls.Wall
+    gravity : array_like, shape (3,)
+        m/s^2.
+    periodic_y : bool
+        Periodic boundaries along y between the domain's y bounds.
+    skin : float
+        Verlet skin, m.
+    sort_every : int
+        Spatial sort of bodies every this many neighbour-list rebuilds (0 = never).
+    max_speed : float
+        A body faster than this (m/s), or with a non-finite velocity, raises ParticleFault.
+    n_threads : int, optional
+        Numba threads for the kernels. Default: 1 below 4000 spheres (thread launches cost
+        more than they save there), else all of Numba's threads.
+    """
+
+    def __init__(
+        self,
+        bodies,
+        spheres,
+        material,
+        dt,
+        domain_lower,
+        domain_upper,
+        walls=(),
+        gravity=(0.0, 0.0, -9.81),
+        periodic_y=False,
+        skin=None,
+        sort_every=20,
+        max_speed=50.0,
+        n_threads=None,
+    ):
+        self.bodies = bodies
+        self.spheres = spheres
+        self.material = material
+        self.dt = float(dt)
+        self.lower = np.asarray(domain_lower, dtype=np.float64)
+        self.upper = np.asarray(domain_upper, dtype=np.float64)
+        self.walls = list(walls)
+        self.wall_table = wall_table(self.walls)
+        self.gravity = np.asarray(gravity, dtype=np.float64)
+        self.period_y = float(self.upper[1] - self.lower[1]) if periodic_y else 0.0
+        self.law = material.law_parameters()
+        max_d = 2.0 * float(spheres.radius.max())
+        self.skin = 0.1 * max_d if skin is None else float(skin)
+        self.sort_every = int(sort_every)
+        self.max_speed = float(max_speed)
+        self.time = 0.0
+        self.n_steps = 0
+        h_width = 6 if material.rolling_friction > 0.0 else 3
+        self.neighbours = VerletList(
+            self.lower, self.upper, max_d, self.skin, self.period_y, h_width
+        )
+        n_b, n_s = bodies.n, spheres.n
+        if n_threads is None:
+            n_threads = 1 if n_s < 4000 else numba.config.NUMBA_NUM_THREADS
+        self.n_threads = max(1, min(int(n_threads), numba.config.NUMBA_NUM_THREADS))
+        n_threads = self.n_threads
+        self.force_buf = np.zeros((n_threads, n_s, 3))
+        self.torque_buf = np.zeros((n_threads, n_s, 3))
+        self.wall_hist = np.zeros((n_s, len(self.walls), h_width))
+        self.sph_pos = np.zeros((n_s, 3))
+        self.sph_vel = np.zeros((n_s, 3))
+        self.sph_omega = np.zeros((n_s, 3))
+        self.force = np.zeros((n_b, 3))
+        self.torque = np.zeros((n_b, 3))
+        self.ext_force = np.zeros((n_b, 3))
+        self.ext_torque = np.zeros((n_b, 3))
+        self.beta = np.zeros(n_b)
+        self.fluid_vel = np.zeros((n_b, 3))
+        self._builds_since_sort = 0
+        self._update_walls()
+        previous = numba.get_num_threads()
+        numba.set_num_threads(self.n_threads)
+        try:
+            self._place()
+            self.neighbours.build(self.sph_pos, spheres.radius, spheres.body)
+            self._compute_forces()
+        finally:
+            numba.set_num_threads(previous)
+
+    # ----------------------------------------------------------------- stepping
+    def step(self, n=1):
+        """Advance ``n`` time steps."""
+        previous = numba.get_num_threads()
+        numba.set_num_threads(self.n_threads)
+        try:
+            self._step(n)
+        finally:
+            numba.set_num_threads(previous)
+
+    def _step(self, n):
+        b = self.bodies
+        half = 0.5 * self.dt
+        for _ in range(n):
+            kick(
+                half,
+                b.velocity,
+                b.omega_body,
+                b.quaternion,
+                self.force,
+                self.torque,
+                b.mass,
+                b.inertia,
+                self.gravity,
+                self.beta,
+                self.fluid_vel,
+            )
+            drift(
+                self.dt,
+                b.position,
+                b.velocity,
+                b.quaternion,
+                b.omega_body,
+                b.inertia,
+                self.period_y,
+                self.lower[1],
+            )
+            self.n_steps += 1
+            self.time = self.n_steps * self.dt
+            self._update_walls()
+            self._place()
+            if self.neighbours.needs_rebuild(self.sph_pos):
+                self._rebuild()
+            self._compute_forces()
+            kick(
+                half,
+                b.velocity,
+                b.omega_body,
+                b.quaternion,
+                self.force,
+                self.torque,
+                b.mass,
+                b.inertia,
+                self.gravity,
+                self.beta,
+                self.fluid_vel,
+            )
+            self._check_state()
+
+    def run_until(self, t_end):
+        """Advance until ``time >= t_end`` (to within half a step)."""
+        n = int(math.floor((t_end - self.time) / self.dt + 0.5))
+        if n > 0:
+            self.step(n)
+
+    # ----------------------------------------------------------------- internals
+    def _update_walls(self):
+        for w, wall in enumerate(self.walls):
+            self.wall_table[w, 12] = 1.0 if self.time < wall.remove_at else 0.0
+
+    def _place(self):
+        b, s = self.bodies, self.spheres
+        place_spheres(
+            b.position,
+            b.velocity,
+            b.quaternion,
+            b.omega_body,
+            s.first,
+            s.offset,
+            self.sph_pos,
+            self.sph_vel,
+            self.sph_omega,
+        )
+
+    def _compute_forces(self):
+        b, s = self.bodies, self.spheres
+        zero_buffers(self.force_buf, self.torque_buf)
+        nl = self.neighbours
+        pair_forces(
+            nl.row_start,
+            nl.neighbours,
+            nl.hist,
+            self.sph_pos,
+            self.sph_vel,
+            self.sph_omega,
+            s.radius,
+            s.body,
+            b.mass,
+            self.law,
+            self.dt,
+            self.period_y,
+            self.force_buf,
+            self.torque_buf,
+        )
+        if self.walls:
+            wall_forces(
+                self.wall_table,
+                self.wall_hist,
+                self.sph_pos,
+                self.sph_vel,
+                self.sph_omega,
+                s.radius,
+                s.body,
+                b.mass,
+                self.law,
+                self.dt,
+                self.force_buf,
+                self.torque_buf,
+            )
+        gather_body_loads(
+            s.first,
+            self.sph_pos,
+            b.position,
+            self.force_buf,
+            self.torque_buf,
+            self.ext_force,
+            self.ext_torque,
+            self.force,
+            self.torque,
+        )
+
+    def _rebuild(self):
+        s = self.spheres
+        new_index = None
+        self._builds_since_sort += 1
+        if self.sort_every > 0 and self._builds_since_sort >= self.sort_every:
+            new_index = self._spatial_sort()
+            self._builds_since_sort = 0
+        self.neighbours.build(self.sph_pos, s.radius, s.body, new_index)
+
+    def _spatial_sort(self):
+        """Reorder bodies (and their spheres) by cell; return each old sphere's new index."""
+        b, s = self.bodies, self.spheres
+        nl = self.neighbours
+        rel = (b.position - nl.lower) * nl.inv_cell
+        c = np.clip(np.floor(rel).astype(np.int64), 0, nl.n_cells - 1)
+        key = (c[:, 2] * nl.n_cells[1] + c[:, 1]) * nl.n_cells[0] + c[:, 0]
+        order = np.argsort(key, kind="stable")
+        if np.array_equal(order, np.arange(b.n)):
+            return None
+        counts = np.diff(s.first)
+        sph_order = (
+            np.concatenate([np.arange(s.first[k], s.first[k + 1]) for k in order])
+            if s.n != b.n
+            else order.copy()
+        )
+        new_index = np.empty(s.n, dtype=np.int64)
+        new_index[sph_order] = np.arange(s.n)
+        b.permute(order)
+        new_counts = counts[order]
+        s.first = np.zeros(b.n + 1, dtype=np.int64)
+        np.cumsum(new_counts, out=s.first[1:])
+        s.body = np.repeat(np.arange(b.n, dtype=np.int32), new_counts)
+        s.offset = np.ascontiguousarray(s.offset[sph_order])
+        s.radius = np.ascontiguousarray(s.radius[sph_order])
+        for name in ("force", "torque", "ext_force", "ext_torque", "beta", "fluid_vel"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[order]))
+        self.wall_hist = np.ascontiguousarray(self.wall_hist[sph_order])
+        self._place()
+        return new_index
+
+    def _check_state(self):
+        v2 = _max_speed_sq(self.bodies.velocity)
+        k = int(np.argmax(v2))
+        if not v2[k] <= self.max_speed**2:
+            bid = int(self.bodies.body_id[k])
+            state = (
+                f"position {self.bodies.position[k]}, velocity {self.bodies.velocity[k]}, "
+                f"force {self.force[k]}"
+            )
+            raise ParticleFault(
+                f"body {bid} has speed {math.sqrt(v2[k]):.4g} m/s (bound {self.max_speed} m/s)"
+                f" at step {self.n_steps}, t = {self.time:.6g} s: {state}",
+                bid,
+                self.n_steps,
+                self.time,
+            )
+
+    # ----------------------------------------------------------------- user-order views
+    def _in_user_order(self, arr):
+        out = np.empty_like(arr)
+        out[self.bodies.body_id] = arr
+        return out
+
+    def snapshot(self):
+        """Body state in user order: dict of position, velocity, quaternion, angular_velocity
+        (world frame), each (B, k)."""
+        b = self.bodies
+        return {
+            "position": self._in_user_order(b.position),
+            "velocity": self._in_user_order(b.velocity),
+            "quaternion": self._in_user_order(b.quaternion),
+            "angular_velocity": self._in_user_order(b.omega_world()),
+        }
+
+    def set_fluid_loads(self, force=None, torque=None, beta=None, fluid_velocity=None):
+        """Set per-body fluid loads, arrays in user order.
+
+        Parameters
+        ----------
+        force, torque : ndarray, shape (B, 3), optional
+            Explicit force (N) and torque (N m).
+        beta : ndarray, shape (B,), optional
+            Implicit drag coefficient, kg/s: the drag ``beta (u - v)`` is integrated
+            implicitly in every half kick.
+        fluid_velocity : ndarray, shape (B, 3), optional
+            u, m/s.
+        """
+        ids = self.bodies.body_id
+        if force is not None:
+            self.ext_force[:] = np.asarray(force)[ids]
+        if torque is not None:
+            self.ext_torque[:] = np.asarray(torque)[ids]
+        if beta is not None:
+            self.beta[:] = np.asarray(beta)[ids]
+        if fluid_velocity is not None:
+            self.fluid_vel[:] = np.asarray(fluid_velocity)[ids]
+
+    def kinetic_energy(self):
+        """Translational plus rotational kinetic energy of all bodies, J."""
+        b = self.bodies
+        trans = 0.5 * np.sum(b.mass * np.sum(b.velocity**2, axis=1))
+        rot = 0.5 * np.sum(b.inertia * b.omega_body**2)
+        return float(trans + rot)
+
+    def elastic_energy(self):
+        """Hertz normal elastic energy stored in all contacts (pairs and walls), J."""
+        nl, s = self.neighbours, self.spheres
+        e_star = self.material.effective_modulus
+        total = pair_elastic_energy(
+            nl.row_start, nl.neighbours, self.sph_pos, s.radius, e_star, self.period_y
+        )
+        if self.walls:
+            total += wall_elastic_energy(self.wall_table, self.sph_pos, s.radius, e_star)
+        return float(total)
+
+    def potential_energy(self):
+        """Gravitational potential energy relative to the origin, J."""
+        return float(-np.sum(self.bodies.mass * (self.bodies.position @ self.gravity)))

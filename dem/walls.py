@@ -1,0 +1,246 @@
+"""Static walls: infinite planes and bounded rectangles (plates), one of which may be a gate.
+
+Walls are packed into one float64 table ``wall_table`` of shape (W, 13), one row per wall::
+
+    [0]     kind: 0 = plane (one-sided half-space), 1 = rectangle (two-sided plate)
+    [1:4]   plane: a point on it; rectangle: its origin corner, m
+    [4:7]   plane: unit normal (into the allowed side); rectangle: edge u, m
+    [7:10]  rectangle: edge v, m (unused for planes)
+    [10]    Coulomb coefficient of this wall
+    [11]    removal time (s), +inf when the wall stays (the gate has a finite one)
+    [12]    1.0 while active (the Python side clears it at the removal time)
+
+A sphere touches a plane when its signed distance is below its radius, and a rectangle when
+the distance to the closest point of the rectangle is below its radius (faces, edges and
+corners alike). The wall is fixed and infinitely massive: the reduced mass is the body's
+mass and the reduced radius the sphere's radius.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import prange
+
+from dem.contact import contact_force
+from dem.jit import kernel, parallel_kernel
+
+PLANE = 0
+RECTANGLE = 1
+
+
+@dataclass(frozen=True)
+class Wall:
+    """One wall (see the module docstring for the geometry).
+
+    Attributes
+    ----------
+    name : str
+    kind : str
+        ``"plane"`` or ``"rectangle"``.
+    point : tuple of float
+        Plane point or rectangle origin, m.
+    normal : tuple of float
+        Plane normal (pointing into the side the particles live on).
+    edge_u, edge_v : tuple of float
+        Rectangle edges, m.
+    friction : float
+        Coulomb coefficient against particles.
+    remove_at : float
+        Time at which the wall disappears (s); ``inf`` for a permanent wall.
+    """
+
+    name: str
+    kind: str
+    point: tuple
+    normal: tuple = (0.0, 0.0, 1.0)
+    edge_u: tuple = (0.0, 0.0, 0.0)
+    edge_v: tuple = (0.0, 0.0, 0.0)
+    friction: float = 0.5
+    remove_at: float = math.inf
+
+    def row(self):
+        """This wall as a row of the wall table, shape (13,)."""
+        r = np.zeros(13)
+        if self.kind == "plane":
+            n = np.asarray(self.normal, dtype=float)
+            r[0] = PLANE
+            r[4:7] = n / np.linalg.norm(n)
+        elif self.kind == "rectangle":
+            r[0] = RECTANGLE
+            r[4:7] = self.edge_u
+            r[7:10] = self.edge_v
+        else:
+            raise ValueError(f"wall {self.name!r}: kind {self.kind!r} not in (plane, rectangle)")
+        r[1:4] = self.point
+        r[10] = self.friction
+        r[11] = self.remove_at
+        r[12] = 1.0
+        return r
+
+
+def wall_table(walls):
+    """Pack a sequence of :class:`Wall` into the (W, 13) table of the kernels."""
+    if not walls:
+        return np.zeros((0, 13))
+    return np.array([w.row() for w in walls], dtype=np.float64)
+
+
+@parallel_kernel
+def wall_forces(
+    walls,
+    wall_hist,
+    sph_pos,
+    sph_vel,
+    sph_omega,
+    sph_radius,
+    sph_body,
+    body_mass,
+    law,
+    dt,
+    force_buf,
+    torque_buf,
+):
+    """Add the forces of all active walls on every sphere into ``force_buf[0]``.
+
+    Parameters
+    ----------
+    walls : ndarray, shape (W, 13)
+        Wall table.
+    wall_hist : ndarray, shape (S, W, 3) or (S, W, 6)
+        Tangential (and rolling) spring history of each sphere-wall pair.
+    sph_pos, sph_vel, sph_omega : ndarray, shape (S, 3)
+        Sphere positions (m), velocities (m/s), angular velocities (rad/s).
+    sph_radius : ndarray, shape (S,)
+    sph_body : ndarray, shape (S,)
+    body_mass : ndarray, shape (B,)
+    law : ndarray, shape (6,)
+    dt : float
+    force_buf, torque_buf : ndarray, shape (T, S, 3)
+        Accumulators; this kernel writes thread slot 0 of each sphere (one sphere per
+        iteration, so there is no race).
+    """
+    n_walls = walls.shape[0]
+    for s in prange(sph_radius.shape[0]):
+        x = sph_pos[s, 0]
+        y = sph_pos[s, 1]
+        z = sph_pos[s, 2]
+        r = sph_radius[s]
+        hist = wall_hist[s]
+        for w in range(n_walls):
+            if walls[w, 12] == 0.0:
+                continue
+            px = walls[w, 1]
+            py = walls[w, 2]
+            pz = walls[w, 3]
+            if walls[w, 0] == 0.0:
+                # plane: the normal points from the wall to the sphere
+                nx = walls[w, 4]
+                ny = walls[w, 5]
+                nz = walls[w, 6]
+                dist = (x - px) * nx + (y - py) * ny + (z - pz) * nz
+                if dist >= r:
+                    for k in range(hist.shape[1]):
+                        hist[w, k] = 0.0
+                    continue
+            else:
+                ux = walls[w, 4]
+                uy = walls[w, 5]
+                uz = walls[w, 6]
+                vx = walls[w, 7]
+                vy = walls[w, 8]
+                vz = walls[w, 9]
+                rx = x - px
+                ry = y - py
+                rz = z - pz
+                su = (rx * ux + ry * uy + rz * uz) / (ux * ux + uy * uy + uz * uz)
+                sv = (rx * vx + ry * vy + rz * vz) / (vx * vx + vy * vy + vz * vz)
+                su = min(max(su, 0.0), 1.0)
+                sv = min(max(sv, 0.0), 1.0)
+                dx = rx - su * ux - sv * vx
+                dy = ry - su * uy - sv * vy
+                dz = rz - su * uz - sv * vz
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 >= r * r or d2 == 0.0:
+                    for k in range(hist.shape[1]):
+                        hist[w, k] = 0.0
+                    continue
+                dist = math.sqrt(d2)
+                nx = dx / dist
+                ny = dy / dist
+                nz = dz / dist
+            delta = r - dist
+            a = r  # lever arm: the undeformed radius, as for pairs
+            # the sphere is "i", the wall "j" sits at -n from the sphere centre:
+            # law normal from i to j is -n
+            wx = sph_omega[s, 0]
+            wy = sph_omega[s, 1]
+            wz = sph_omega[s, 2]
+            # contact point velocity of the sphere: v + w x (-a n)
+            cvx = sph_vel[s, 0] - a * (wy * nz - wz * ny)
+            cvy = sph_vel[s, 1] - a * (wz * nx - wx * nz)
+            cvz = sph_vel[s, 2] - a * (wx * ny - wy * nx)
+            fx, fy, fz, mx, my, mz = contact_force(
+                delta,
+                -nx,
+                -ny,
+                -nz,
+                -cvx,
+                -cvy,
+                -cvz,
+                wx,
+                wy,
+                wz,
+                r,
+                body_mass[sph_body[s]],
+                1.4 * body_mass[sph_body[s]] * r * r,
+                walls[w, 10],
+                law,
+                dt,
+                hist,
+                w,
+            )
+            force_buf[0, s, 0] += fx
+            force_buf[0, s, 1] += fy
+            force_buf[0, s, 2] += fz
+            # torque about the centre: (-a n) x F
+            torque_buf[0, s, 0] += -a * (ny * fz - nz * fy) + mx
+            torque_buf[0, s, 1] += -a * (nz * fx - nx * fz) + my
+            torque_buf[0, s, 2] += -a * (nx * fy - ny * fx) + mz
+
+
+@kernel
+def wall_gap(wall, x, y, z):
+    """Distance from a point to one wall (signed for planes), m."""
+    px = wall[1]
+    py = wall[2]
+    pz = wall[3]
+    if wall[0] == 0.0:
+        return (x - px) * wall[4] + (y - py) * wall[5] + (z - pz) * wall[6]
+    ux, uy, uz = wall[4], wall[5], wall[6]
+    vx, vy, vz = wall[7], wall[8], wall[9]
+    rx, ry, rz = x - px, y - py, z - pz
+    su = min(max((rx * ux + ry * uy + rz * uz) / (ux * ux + uy * uy + uz * uz), 0.0), 1.0)
+    sv = min(max((rx * vx + ry * vy + rz * vz) / (vx * vx + vy * vy + vz * vz), 0.0), 1.0)
+    dx = rx - su * ux - sv * vx
+    dy = ry - su * uy - sv * vy
+    dz = rz - su * uz - sv * vz
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@kernel
+def wall_elastic_energy(walls, sph_pos, sph_radius, e_star):
+    """Hertz elastic energy stored in all active sphere-wall contacts, J.
+
+    U = 8/15 E* sqrt(R) delta^(5/2) per contact (R = sphere radius).
+    """
+    total = 0.0
+    for s in range(sph_radius.shape[0]):
+        r = sph_radius[s]
+        for w in range(walls.shape[0]):
+            if walls[w, 12] == 0.0:
+                continue
+            delta = r - wall_gap(walls[w], sph_pos[s, 0], sph_pos[s, 1], sph_pos[s, 2])
+            if delta > 0.0:
+                total += 8.0 / 15.0 * e_star * math.sqrt(r) * delta**2.5
+    return total

@@ -1,0 +1,1 @@
+"""Post-processing from run files only: metrics, figures, ParaView export and the run report."""

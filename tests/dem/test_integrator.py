@@ -1,0 +1,96 @@
+"""Integrator checks: energy of an elastic gas, free rotation of an asymmetric clump."""
+
+import numpy as np
+import pytest
+
+from dem.material import ContactMaterial
+from dem.quaternion import rotation_matrix
+from dem.shapes import make_template
+from dem.simulation import Simulation
+from dem.state import build_bodies, sphere_template
+from dem.walls import Wall
+
+RHO = 2500.0
+
+
+def _box_walls(lo, hi):
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    walls = []
+    for k in range(3):
+        n = np.zeros(3)
+        n[k] = 1.0
+        walls.append(Wall(f"lo{k}", "plane", tuple(lo), tuple(n), friction=0.0))
+        walls.append(Wall(f"hi{k}", "plane", tuple(hi), tuple(-n), friction=0.0))
+    return walls
+
+
+def test_elastic_frictionless_gas_conserves_energy():
+    rng = np.random.default_rng(7)
+    d = 0.002
+    n_side = 6
+    lo, hi = np.zeros(3), np.full(3, 0.02)
+    grid = (np.arange(n_side) + 0.5) * (0.02 / n_side)
+    pos = np.array(np.meshgrid(grid, grid, grid, indexing="ij")).reshape(3, -1).T
+    vel = rng.normal(0.0, 0.3, pos.shape)
+    mat = ContactMaterial(RHO, 5e6, 0.3, restitution=1.0, friction=0.0, wall_friction=0.0)
+    b, s = build_bodies(
+        pos, np.full(len(pos), d), np.zeros(len(pos)), [sphere_template()], RHO, velocity=vel
+    )
+    sim = Simulation(b, s, mat, 2e-6, lo, hi, walls=_box_walls(lo, hi), gravity=(0, 0, 0))
+    e0 = sim.kinetic_energy() + sim.elastic_energy()
+    energies = []
+    kinetic = []
+    for _ in range(100):
+        sim.step(100)
+        kinetic.append(sim.kinetic_energy())
+        energies.append(kinetic[-1] + sim.elastic_energy())
+    energies = np.array(energies)
+    # the gas does collide: kinetic energy alone swings by more than a percent
+    assert np.ptp(kinetic) / e0 > 0.01
+    assert sim.n_steps == 10_000
+    assert sim.neighbours.n_builds > 10  # the list was rebuilt while the gas moved
+    assert np.max(np.abs(energies - e0)) / e0 < 1e-3
+
+
+def _free_clump(axis, spin=20.0, perturb=1e-3):
+    tpl = make_template("gravel3", 8)
+    d = 0.05
+    w_body = np.full(3, perturb * spin)
+    w_body[axis] = spin
+    b, s = build_bodies([[0, 0, 0]], [d], [0], [tpl], RHO, angular_velocity=[w_body])
+    mat = ContactMaterial(RHO, 5e7, 0.3)
+    return Simulation(b, s, mat, 2e-4, [-1, -1, -1], [1, 1, 1], gravity=(0, 0, 0))
+
+
+def _angular_momentum(sim):
+    b = sim.bodies
+    r = rotation_matrix(b.quaternion[0])
+    return r @ (b.inertia[0] * b.omega_body[0])
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_free_clump_rotation_tennis_racket(axis):
+    sim = _free_clump(axis)
+    moments = sim.bodies.inertia[0]
+    assert moments[0] < moments[1] < moments[2]  # the template is in its principal frame
+    l0 = _angular_momentum(sim)
+    e0 = sim.kinetic_energy()
+    max_off_axis = 0.0
+    for _ in range(200):
+        sim.step(50)
+        w = sim.bodies.omega_body[0]
+        max_off_axis = max(max_off_axis, abs(w[axis]) / np.linalg.norm(w))
+        max_off_axis = min(max_off_axis, 1.0)
+        if axis == 1 and w[axis] < 0:
+            break
+    l1 = _angular_momentum(sim)
+    # angular momentum (world frame) and energy are conserved
+    assert np.linalg.norm(l1 - l0) / np.linalg.norm(l0) < 1e-9
+    assert sim.kinetic_energy() == pytest.approx(e0, rel=1e-6)
+    w = sim.bodies.omega_body[0]
+    if axis == 1:
+        # rotation about the intermediate axis flips over (Dzhanibekov effect)
+        assert w[1] < 0
+    else:
+        # about the smallest and largest axis the spin stays aligned
+        assert abs(w[axis]) / np.linalg.norm(w) > 0.999

@@ -1,0 +1,119 @@
+"""Neighbour list against brute force, across the periodic boundary and after rebuilds."""
+
+import numpy as np
+import pytest
+
+from dem.material import ContactMaterial
+from dem.neighbours import VerletList
+from dem.shapes import make_template
+from dem.simulation import Simulation
+from dem.state import build_bodies, sphere_template
+
+
+def _brute_pairs(pos, radius, body, skin, period_y):
+    d = pos[None, :, :] - pos[:, None, :]
+    if period_y > 0:
+        d[..., 1] -= period_y * np.rint(d[..., 1] / period_y)
+    dist = np.linalg.norm(d, axis=2)
+    cut = radius[:, None] + radius[None, :] + skin
+    i, j = np.nonzero((dist < cut) & (body[:, None] != body[None, :]))
+    keep = i < j
+    return set(zip(i[keep].tolist(), j[keep].tolist(), strict=True))
+
+
+def _listed_pairs(nl):
+    rows = np.repeat(np.arange(nl.row_start.shape[0] - 1), np.diff(nl.row_start))
+    return set(zip(rows.tolist(), nl.neighbours.tolist(), strict=True))
+
+
+@pytest.mark.parametrize("periodic", [False, True])
+def test_verlet_list_equals_brute_force(periodic):
+    rng = np.random.default_rng(3)
+    n = 600
+    lo, hi = np.zeros(3), np.array([0.05, 0.03, 0.05])
+    pos = rng.random((n, 3)) * hi
+    radius = rng.uniform(0.001, 0.002, n)
+    body = np.arange(n, dtype=np.int32)
+    body[1::7] = body[0::7][: len(body[1::7])]  # some two-sphere bodies: no self contacts
+    skin = 0.0005
+    period = hi[1] if periodic else 0.0
+    nl = VerletList(lo, hi, 2 * radius.max(), skin, period, 3)
+    nl.build(pos, radius, body)
+    expected = _brute_pairs(pos, radius, body, skin, period)
+    assert _listed_pairs(nl) == expected
+    if periodic:  # some pairs really cross the boundary
+        assert any(abs(pos[i, 1] - pos[j, 1]) > hi[1] / 2 for i, j in expected)
+    for row in range(n):  # rows are sorted
+        seg = nl.neighbours[nl.row_start[row] : nl.row_start[row + 1]]
+        assert np.all(np.diff(seg) > 0)
+
+
+def test_contacts_match_brute_force_during_a_run_with_sorting_and_clumps():
+    """A settling mixture of spheres and clumps in a periodic box: at many times the set of
+    touching sphere pairs from the list equals brute force, and history survives sorting."""
+    rng = np.random.default_rng(11)
+    n = 300
+    lo, hi = np.zeros(3), np.array([0.08, 0.04, 0.2])
+    pos = np.column_stack(
+        [rng.uniform(0.01, 0.07, n), rng.uniform(0, 0.04, n), rng.uniform(0.01, 0.19, n)]
+    )
+    templates = [sphere_template(), make_template("gravel2", 5)]
+    shape = rng.integers(0, 2, n)
+    d = rng.uniform(0.004, 0.006, n)
+    b, s = build_bodies(pos, d, shape, templates, 2650.0, velocity=rng.normal(0, 0.2, (n, 3)))
+    mat = ContactMaterial(2650.0, 5e6, 0.3, restitution=0.5, friction=0.5)
+    from dem.walls import Wall
+
+    walls = [
+        Wall("floor", "plane", (0, 0, 0), (0, 0, 1)),
+        Wall("x0", "plane", (0, 0, 0), (1, 0, 0)),
+        Wall("x1", "plane", (0.08, 0, 0), (-1, 0, 0)),
+    ]
+    sim = Simulation(b, s, mat, 2e-5, lo, hi, walls=walls, periodic_y=True, sort_every=2)
+    checked = 0
+    for _ in range(15):
+        sim.step(200)
+        sp = sim.sph_pos
+        r = sim.spheres.radius
+        touching = _brute_pairs(sp, r, sim.spheres.body, 0.0, hi[1])
+        listed = _listed_pairs(sim.neighbours)
+        assert touching <= listed  # every touching pair is in the list
+        # every touching pair carries a tangential history (it has slid at least a bit)
+        rows = np.repeat(np.arange(s.n), np.diff(sim.neighbours.row_start))
+        nz = np.abs(sim.neighbours.hist).sum(axis=1) > 0
+        with_hist = set(zip(rows[nz].tolist(), sim.neighbours.neighbours[nz].tolist(), strict=True))
+        assert with_hist <= touching  # a pair apart has its spring reset
+        checked += len(touching)
+    assert sim.neighbours.n_builds > 5
+    assert checked > 100
+
+
+def test_history_survives_a_sorting_rebuild():
+    """Forcing a spatial sort + rebuild in the middle of a run changes nothing but the
+    memory order: the next steps agree with an unsorted copy to round-off."""
+    import copy
+
+    rng = np.random.default_rng(5)
+    lo, hi = np.zeros(3), np.array([0.05, 0.05, 0.1])
+    g = np.arange(0.006, 0.045, 0.006)
+    pos = np.array(np.meshgrid(g, g, g[:4], indexing="ij")).reshape(3, -1).T
+    pos += rng.uniform(-5e-4, 5e-4, pos.shape)
+    n = len(pos)
+    b, s = build_bodies(pos, np.full(n, 0.005), np.zeros(n), [sphere_template()], 2650.0)
+    mat = ContactMaterial(2650.0, 5e6, 0.3, restitution=0.5, friction=0.5)
+    from dem.walls import Wall
+
+    walls = [Wall("floor", "plane", (0, 0, 0), (0, 0, 1))]
+    sim = Simulation(b, s, mat, 2e-5, lo, hi, walls=walls, sort_every=0)
+    sim.step(6000)  # a settled, sheared pile with many sticking contacts
+    assert np.count_nonzero(sim.neighbours.hist[:, 0]) > 50
+    other = copy.deepcopy(sim)
+    other.sort_every = 1
+    other._builds_since_sort = 0
+    other._rebuild()
+    assert not np.array_equal(other.bodies.body_id, sim.bodies.body_id)  # really reordered
+    sim.step(50)
+    other.step(50)
+    a = sim.snapshot()["velocity"]
+    c = other.snapshot()["velocity"]
+    assert np.max(np.abs(a - c)) < 1e-9 * np.max(np.abs(a)) + 1e-12
