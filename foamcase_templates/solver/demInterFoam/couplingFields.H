@@ -1,0 +1,146 @@
+// demInterFoam: constant/couplingProperties and the coupling fields.
+//
+//   mode         none | static | exchange;   // default none
+//   exchangeDir  "exchange";                 // relative to the case, or absolute
+//   exchangeTimeout 600;                     // s, wait for a DEM message
+//   epsMin       0.2;                        // floor of eps = 1 - alphaSolid
+//   resolved     off;                        // direct forcing inside the solid
+//   directForcingFactor 10;                  // K_df = factor*alphaSolid*rho/dt
+//   freeSurface  on;                         // off: single phase water, alpha = 1
+
+IOdictionary couplingProperties
+(
+    IOobject
+    (
+        "couplingProperties",
+        runTime.constant(),
+        mesh,
+        IOobject::READ_IF_PRESENT,
+        IOobject::NO_WRITE
+    )
+);
+
+const word couplingMode(couplingProperties.lookupOrDefault<word>("mode", "none"));
+if (couplingMode != "none" && couplingMode != "static" && couplingMode != "exchange")
+{
+    FatalIOErrorInFunction(couplingProperties)
+        << "mode " << couplingMode << " unknown; expected none, static or exchange"
+        << exit(FatalIOError);
+}
+const bool coupled = (couplingMode != "none");
+const bool exchangeMode = (couplingMode == "exchange");
+const bool resolved = couplingProperties.lookupOrDefault<Switch>("resolved", false);
+const bool freeSurface = couplingProperties.lookupOrDefault<Switch>("freeSurface", true);
+const scalar epsMin = couplingProperties.lookupOrDefault<scalar>("epsMin", 0.2);
+const scalar directForcingFactor =
+    couplingProperties.lookupOrDefault<scalar>("directForcingFactor", 10);
+const scalar exchangeTimeout =
+    couplingProperties.lookupOrDefault<scalar>("exchangeTimeout", 600);
+fileName exchangeDir(couplingProperties.lookupOrDefault<fileName>("exchangeDir", "exchange"));
+exchangeDir.expand();
+if (!exchangeDir.isAbsolute())
+{
+    exchangeDir = runTime.path()/exchangeDir;
+}
+
+if (resolved && !coupled)
+{
+    FatalIOErrorInFunction(couplingProperties)
+        << "resolved on needs mode static or exchange" << exit(FatalIOError);
+}
+if (exchangeMode && Pstream::parRun())
+{
+    FatalErrorInFunction
+        << "mode exchange runs on the undecomposed mesh only" << exit(FatalError);
+}
+
+Info<< "Coupling: mode " << couplingMode << ", resolved " << resolved
+    << ", freeSurface " << freeSurface << ", epsMin " << epsMin << nl << endl;
+
+if (couplingMode == "static")
+{
+    for (const word name : {"alphaSolid", "Us", "Ksl"})
+    {
+        IOobject header(name, runTime.timeName(), mesh, IOobject::MUST_READ);
+        if (!header.typeHeaderOk<regIOobject>(false))
+        {
+            FatalErrorInFunction
+                << "mode static needs the field " << name << " in the start time folder "
+                << runTime.timePath() << exit(FatalError);
+        }
+    }
+}
+
+const IOobject::writeOption couplingWrite = coupled ? IOobject::AUTO_WRITE : IOobject::NO_WRITE;
+
+volScalarField alphaSolid
+(
+    IOobject
+    (
+        "alphaSolid", runTime.timeName(), mesh, IOobject::READ_IF_PRESENT, couplingWrite
+    ),
+    mesh,
+    dimensionedScalar(dimless, Zero),
+    zeroGradientFvPatchScalarField::typeName
+);
+
+volVectorField Us
+(
+    IOobject("Us", runTime.timeName(), mesh, IOobject::READ_IF_PRESENT, couplingWrite),
+    mesh,
+    dimensionedVector(dimVelocity, Zero),
+    zeroGradientFvPatchVectorField::typeName
+);
+
+volScalarField Ksl
+(
+    IOobject("Ksl", runTime.timeName(), mesh, IOobject::READ_IF_PRESENT, couplingWrite),
+    mesh,
+    dimensionedScalar(dimDensity/dimTime, Zero),
+    zeroGradientFvPatchScalarField::typeName
+);
+
+// Fluid volume fraction eps = max(1 - alphaSolid, epsMin); 1 in resolved mode
+volScalarField alphac
+(
+    IOobject("alphac", runTime.timeName(), mesh, IOobject::NO_READ, couplingWrite),
+    mesh,
+    dimensionedScalar("one", dimless, 1.0),
+    zeroGradientFvPatchScalarField::typeName
+);
+if (coupled && !resolved)
+{
+    alphac = max(1.0 - alphaSolid, epsMin);
+    alphac.correctBoundaryConditions();
+}
+alphac.oldTime();
+
+surfaceScalarField alphacf("alphacf", fvc::interpolate(alphac));
+surfaceScalarField alphaRhoPhic("alphaRhoPhic", alphacf*rhoPhi);
+volScalarField alphacRho("alphacRho", alphac*rho);
+alphacRho.oldTime();
+
+volVectorField forceDensity
+(
+    IOobject
+    (
+        "forceDensity",
+        runTime.timeName(),
+        mesh,
+        IOobject::NO_READ,
+        resolved ? IOobject::AUTO_WRITE : IOobject::NO_WRITE
+    ),
+    mesh,
+    dimensionedVector(dimPressure/dimLength, Zero),
+    zeroGradientFvPatchVectorField::typeName
+);
+
+if (!freeSurface)
+{
+    alpha1 = 1.0;
+    alpha1.correctBoundaryConditions();
+    alpha2 = 0.0;
+    alpha2.correctBoundaryConditions();
+    rho == alpha1*rho1 + alpha2*rho2;
+    rhoPhi = phi*rho1;
+}

@@ -1,0 +1,318 @@
+/*---------------------------------------------------------------------------*\
+    gravelfoam: demExchange -- see demExchange.H for the protocol
+\*---------------------------------------------------------------------------*/
+
+#include "demExchange.H"
+#include "error.H"
+#include "OSspecific.H"
+
+#include <cerrno>
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <iomanip>
+#include <sstream>
+#include <thread>
+#include <dirent.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+namespace Foam
+{
+
+namespace
+{
+
+std::string stepTag(label step)
+{
+    std::ostringstream os;
+    os << std::setw(8) << std::setfill('0') << step;
+    return os.str();
+}
+
+// Value text after "key": in a flat JSON object (numbers or strings)
+bool jsonValue(const std::string& text, const std::string& key, std::string& value)
+{
+    const std::string quoted = "\"" + key + "\"";
+    std::string::size_type pos = text.find(quoted);
+    if (pos == std::string::npos) return false;
+    pos = text.find(':', pos + quoted.size());
+    if (pos == std::string::npos) return false;
+    ++pos;
+    while (pos < text.size() && std::isspace(static_cast<unsigned char>(text[pos]))) ++pos;
+    if (pos < text.size() && text[pos] == '"')
+    {
+        const std::string::size_type end = text.find('"', pos + 1);
+        if (end == std::string::npos) return false;
+        value = text.substr(pos + 1, end - pos - 1);
+        return true;
+    }
+    std::string::size_type end = text.find_first_of(",}", pos);
+    if (end == std::string::npos) return false;
+    value = text.substr(pos, end - pos);
+    while (!value.empty() && std::isspace(static_cast<unsigned char>(value.back())))
+    {
+        value.pop_back();
+    }
+    return true;
+}
+
+double jsonNumber(const std::string& text, const std::string& key, const fileName& path)
+{
+    std::string value;
+    if (!jsonValue(text, key, value))
+    {
+        FatalErrorInFunction
+            << "demExchange: key \"" << key.c_str() << "\" missing in " << path
+            << exit(FatalError);
+    }
+    char* end = nullptr;
+    const double x = std::strtod(value.c_str(), &end);
+    if (end == value.c_str())
+    {
+        FatalErrorInFunction
+            << "demExchange: key \"" << key.c_str() << "\" in " << path
+            << " is not a number: " << value.c_str() << exit(FatalError);
+    }
+    return x;
+}
+
+} // End anonymous namespace
+
+
+demExchange::demExchange(const fileName& dir, scalar timeout, label nCells)
+:
+    dir_(dir),
+    timeout_(timeout),
+    nCells_(nCells),
+    parentPid_(::getppid())
+{
+    mkDir(dir_/"to_fluid");
+    mkDir(dir_/"to_dem");
+}
+
+
+fileName demExchange::msgPath
+(
+    const word& side, const word& name, label step, const word& ext
+) const
+{
+    return dir_/side/(name + "." + stepTag(step) + "." + ext);
+}
+
+
+void demExchange::writeBinary(const fileName& path, const double* data, size_t n) const
+{
+    // x86-64 and aarch64 are little-endian, as the protocol requires
+    const fileName tmp(path + ".tmp");
+    std::ofstream os(tmp.c_str(), std::ios::binary | std::ios::trunc);
+    os.write(reinterpret_cast<const char*>(data), std::streamsize(n*sizeof(double)));
+    os.close();
+    if (!os || std::rename(tmp.c_str(), path.c_str()) != 0)
+    {
+        FatalErrorInFunction
+            << "demExchange: cannot write " << path << ": " << std::strerror(errno)
+            << exit(FatalError);
+    }
+}
+
+
+std::vector<double> demExchange::readBinary(const fileName& path, size_t n) const
+{
+    std::ifstream is(path.c_str(), std::ios::binary | std::ios::ate);
+    if (!is)
+    {
+        FatalErrorInFunction
+            << "demExchange: missing field file " << path << exit(FatalError);
+    }
+    const std::streamoff size = is.tellg();
+    if (size != std::streamoff(n*sizeof(double)))
+    {
+        FatalErrorInFunction
+            << "demExchange: " << path << " has " << label(size) << " bytes, expected "
+            << label(n*sizeof(double)) << " (" << label(n) << " float64)"
+            << exit(FatalError);
+    }
+    std::vector<double> data(n);
+    is.seekg(0);
+    is.read(reinterpret_cast<char*>(data.data()), std::streamsize(size));
+    return data;
+}
+
+
+label demExchange::latestHeader() const
+{
+    label latest = -1;
+    const fileName folder(dir_/"to_fluid");
+    DIR* d = ::opendir(folder.c_str());
+    if (!d) return latest;
+    while (dirent* e = ::readdir(d))
+    {
+        const std::string name(e->d_name);
+        if (name.size() == 18 && name.compare(0, 5, "step.") == 0
+         && name.compare(13, 5, ".json") == 0)
+        {
+            latest = max(latest, label(std::atol(name.substr(5, 8).c_str())));
+        }
+    }
+    ::closedir(d);
+    return latest;
+}
+
+
+void demExchange::write
+(
+    label step,
+    scalar time,
+    const HashTable<const scalarField*>& scalars,
+    const HashTable<const vectorField*>& vectors,
+    const wordList& order
+) const
+{
+    std::ostringstream json;
+    json << std::setprecision(17);
+    json << "{\"step\": " << step << ", \"time\": " << time
+         << ", \"n_cells\": " << nCells_ << ", \"fields\": {";
+    bool first = true;
+    for (const word& name : order)
+    {
+        json << (first ? "" : ", ") << "\"" << name.c_str() << "\": ";
+        first = false;
+        if (scalars.found(name))
+        {
+            const scalarField& f = *scalars[name];
+            writeBinary(msgPath("to_dem", name, step, "bin"), f.cdata(), size_t(f.size()));
+            json << "[" << nCells_ << "]";
+        }
+        else
+        {
+            const vectorField& f = *vectors[name];
+            writeBinary
+            (
+                msgPath("to_dem", name, step, "bin"),
+                reinterpret_cast<const double*>(f.cdata()),
+                3*size_t(f.size())
+            );
+            json << "[" << nCells_ << ", 3]";
+        }
+    }
+    json << "}, \"command\": \"advance\"}\n";
+
+    const fileName header(msgPath("to_dem", "step", step, "json"));
+    const fileName tmp(header + ".tmp");
+    {
+        std::ofstream os(tmp.c_str(), std::ios::trunc);
+        os << json.str();
+    }
+    if (std::rename(tmp.c_str(), header.c_str()) != 0)
+    {
+        FatalErrorInFunction
+            << "demExchange: cannot write " << header << exit(FatalError);
+    }
+}
+
+
+demMessage demExchange::read(label step) const
+{
+    const fileName header(msgPath("to_fluid", "step", step, "json"));
+    const auto start = std::chrono::steady_clock::now();
+    double sleepMs = 1.0;
+
+    while (!isFile(header, false, false))
+    {
+        const double waited = std::chrono::duration<double>
+        (
+            std::chrono::steady_clock::now() - start
+        ).count();
+        if (::getppid() != parentPid_)
+        {
+            FatalErrorInFunction
+                << "demExchange: parent process " << label(parentPid_)
+                << " died while waiting for step " << step << " in " << dir_/"to_fluid"
+                << exit(FatalError);
+        }
+        const label latest = latestHeader();
+        if (latest > step)
+        {
+            FatalErrorInFunction
+                << "demExchange: out-of-order message: expected step " << step
+                << ", found step " << latest << " in " << dir_/"to_fluid"
+                << exit(FatalError);
+        }
+        if (waited > timeout_)
+        {
+            FatalErrorInFunction
+                << "demExchange: nothing arrived for step " << step << " within "
+                << timeout_ << " s (exchangeTimeout) in " << dir_/"to_fluid"
+                << exit(FatalError);
+        }
+        std::this_thread::sleep_for(std::chrono::duration<double, std::milli>(sleepMs));
+        sleepMs = min(2.0*sleepMs, 50.0);
+    }
+
+    std::string text;
+    {
+        std::ifstream is(header.c_str());
+        std::ostringstream ss;
+        ss << is.rdbuf();
+        text = ss.str();
+    }
+
+    demMessage msg;
+    msg.step = label(jsonNumber(text, "step", header));
+    if (msg.step != step)
+    {
+        FatalErrorInFunction
+            << "demExchange: expected step " << step << ", found step " << msg.step
+            << " in " << header << exit(FatalError);
+    }
+    const label n = label(jsonNumber(text, "n_cells", header));
+    if (n != nCells_)
+    {
+        FatalErrorInFunction
+            << "demExchange: n_cells " << n << " in " << header << " but the mesh has "
+            << nCells_ << " cells" << exit(FatalError);
+    }
+    msg.time = jsonNumber(text, "time", header);
+    std::string command("advance");
+    jsonValue(text, "command", command);
+    msg.stop = (command == "stop");
+    if (!msg.stop && command != "advance")
+    {
+        FatalErrorInFunction
+            << "demExchange: unknown command \"" << command.c_str() << "\" in " << header
+            << exit(FatalError);
+    }
+
+    if (!msg.stop)
+    {
+        msg.endTime = jsonNumber(text, "end_time", header);
+        const size_t nc = size_t(nCells_);
+
+        std::vector<double> a(readBinary(msgPath("to_fluid", "alphaSolid", step, "bin"), nc));
+        std::vector<double> u(readBinary(msgPath("to_fluid", "Us", step, "bin"), 3*nc));
+        std::vector<double> k(readBinary(msgPath("to_fluid", "Ksl", step, "bin"), nc));
+
+        msg.alphaSolid.setSize(nCells_);
+        msg.Us.setSize(nCells_);
+        msg.Ksl.setSize(nCells_);
+        for (label i = 0; i < nCells_; ++i)
+        {
+            msg.alphaSolid[i] = a[i];
+            msg.Us[i] = vector(u[3*i], u[3*i + 1], u[3*i + 2]);
+            msg.Ksl[i] = k[i];
+        }
+    }
+
+    // Delete the message: fields first, header last
+    for (const word name : {"alphaSolid", "Us", "Ksl"})
+    {
+        ::unlink(msgPath("to_fluid", name, step, "bin").c_str());
+    }
+    ::unlink(header.c_str());
+
+    return msg;
+}
+
+} // End namespace Foam

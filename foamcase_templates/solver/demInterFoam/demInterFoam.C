@@ -1,0 +1,230 @@
+/*---------------------------------------------------------------------------*\
+    gravelfoam: demInterFoam
+
+Description
+    VOF solver for water and air (MULES alpha, PIMPLE, p_rgh; static mesh)
+    coupled to a DEM through files.  constant/couplingProperties selects:
+
+      mode none      plain VOF, eps = 1, no exchange: the interFoam equations;
+      mode static    alphaSolid, Us, Ksl read once from the start time folder
+                     (porous blocks, validation);
+      mode exchange  long-lived process meeting the DEM every macro step in
+                     exchangeDir (protocol in demExchange.H).
+
+    Coupled modes use the fluid fraction eps = max(1 - alphaSolid, epsMin) in
+    continuity, ddt(eps) + div(eps phi) = 0, and momentum (CFDEM model A, in
+    the flux form of MPPICInterFoam: pressure, buoyancy and surface tension
+    act on eps), with the semi-implicit exchange -K U + K Us whose explicit
+    part enters through face fluxes (no checkerboarding).  alpha.water is
+    advected by the interstitial velocity (VoF MULES with the dilatation
+    term alpha*div(phi)); with a uniform eps every eps cancels and the
+    solution is interFoam's.  "resolved on" sets eps = 1, drives the fluid inside the
+    solid to Us (direct forcing) and writes forceDensity = -grad p + div tau.
+    "freeSurface off" skips alpha transport (single phase water).
+
+\*---------------------------------------------------------------------------*/
+
+#include "fvCFD.H"
+#include "CMULES.H"
+#include "EulerDdtScheme.H"
+#include "localEulerDdtScheme.H"
+#include "CrankNicolsonDdtScheme.H"
+#include "subCycle.H"
+#include "immiscibleIncompressibleTwoPhaseMixture.H"
+#include "turbulentTransportModel.H"
+#include "pimpleControl.H"
+#include "fvOptions.H"
+#include "CorrectPhi.H"
+#include "fvcSmooth.H"
+#include "zeroGradientFvPatchFields.H"
+
+#include "demExchange.H"
+
+// * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * //
+
+int main(int argc, char *argv[])
+{
+    argList::addNote
+    (
+        "VOF solver (water/air) coupled to a DEM: fluid fraction eps in continuity"
+        " and momentum, semi-implicit momentum exchange, optional resolved"
+        " direct forcing; settings in constant/couplingProperties."
+    );
+
+    #include "postProcess.H"
+
+    #include "addCheckCaseOptions.H"
+    #include "setRootCaseLists.H"
+    #include "createTime.H"
+    #include "createMesh.H"
+    #include "initContinuityErrs.H"
+    #include "createControl.H"
+    #include "createTimeControls.H"
+    #include "createFields.H"
+    #include "createAlphaFluxes.H"
+    #include "couplingFields.H"
+
+    if (LTS)
+    {
+        FatalErrorInFunction
+            << "local time stepping (LTS) is not supported by demInterFoam" << exit(FatalError);
+    }
+
+    // Initial flux correction, as a VOF solver on a static mesh does
+    CorrectPhi
+    (
+        U,
+        phi,
+        p_rgh,
+        dimensionedScalar("rAUf", dimTime/rho.dimensions(), 1),
+        geometricZeroField(),
+        pimple
+    );
+
+    #include "continuityErrs.H"
+
+    turbulence->validate();
+
+    #include "CourantNo.H"
+    #include "setInitialDeltaT.H"
+
+    // Exchange state
+    autoPtr<demExchange> exchange;
+    label exchangeStep = 0;
+    scalar macroEndTime = GREAT;
+    bool stopRequested = false;
+    scalar deltaTBeforeClamp = -1;
+
+    if (exchangeMode)
+    {
+        exchange.reset(new demExchange(exchangeDir, exchangeTimeout, mesh.nCells()));
+        Info<< "Exchange folder " << exchangeDir << ", timeout " << exchangeTimeout
+            << " s" << nl << endl;
+        #include "writeToDem.H"
+        #include "readFromDem.H"
+    }
+
+    // * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * //
+
+    Info<< "\nStarting time loop\n" << endl;
+
+    while (exchangeMode ? !stopRequested : runTime.run())
+    {
+        #include "readTimeControls.H"
+
+        if (deltaTBeforeClamp > 0)
+        {
+            runTime.setDeltaT(deltaTBeforeClamp, false);
+            deltaTBeforeClamp = -1;
+        }
+
+        #include "CourantNo.H"
+        #include "alphaCourantNo.H"
+        #include "setDeltaT.H"
+
+        if (exchangeMode)
+        {
+            // Land exactly on the end of the macro step (last step shortened)
+            const scalar remaining = macroEndTime - runTime.value();
+            if (runTime.deltaTValue() > remaining)
+            {
+                deltaTBeforeClamp = runTime.deltaTValue();
+                runTime.setDeltaT(remaining, false);
+            }
+        }
+
+        ++runTime;
+
+        Info<< "Time = " << runTime.timeName() << nl << endl;
+
+        if (coupled)
+        {
+            if (!resolved)
+            {
+                alphac = max(1.0 - alphaSolid, epsMin);
+                alphac.correctBoundaryConditions();
+            }
+            alphacf = fvc::interpolate(alphac);
+        }
+
+        // --- Pressure-velocity PIMPLE corrector loop
+        while (pimple.loop())
+        {
+            #include "alphaControls.H"
+
+            if (freeSurface)
+            {
+                if (coupled)
+                {
+                    // VoF alpha equation with the dilatation of the interstitial flux
+                    #define DEM_COUPLED_ALPHA
+                    #include "alphaEqnSubCycle.H"
+                    #undef DEM_COUPLED_ALPHA
+                }
+                else
+                {
+                    #include "alphaEqnSubCycle.H"
+                }
+            }
+            else
+            {
+                rhoPhi = phi*rho1;
+            }
+
+            mixture.correct();
+
+            if (coupled)
+            {
+                // eps-weighted mass flux and density of the momentum equation
+                alphaRhoPhic = alphacf*rhoPhi;
+                alphacRho = alphac*rho;
+            }
+
+            #include "UEqn.H"
+
+            // --- Pressure corrector loop
+            while (pimple.correct())
+            {
+                #include "pEqn.H"
+            }
+
+            if (pimple.turbCorr())
+            {
+                turbulence->correct();
+            }
+        }
+
+        if (exchangeMode)
+        {
+            const scalar tol = 1e-9*runTime.deltaTValue() + 1e-14*mag(macroEndTime);
+            if (runTime.value() >= macroEndTime - tol)
+            {
+                ++exchangeStep;
+                #include "writeToDem.H"
+                #include "readFromDem.H"
+            }
+        }
+        else if (resolved && runTime.writeTime())
+        {
+            #include "updateForceDensity.H"
+        }
+
+        runTime.write();
+
+        runTime.printExecutionTime(Info);
+    }
+
+    if (exchangeMode)
+    {
+        Info<< "Exchange: stop received at step " << exchangeStep
+            << ", writing time " << runTime.timeName() << nl << endl;
+        runTime.writeNow();
+    }
+
+    Info<< "End\n" << endl;
+
+    return 0;
+}
+
+
+// ************************************************************************* //

@@ -1,0 +1,30 @@
+// demInterFoam: receive macro step exchangeStep from the DEM; sets stopRequested
+{
+    demMessage msg(exchange->read(exchangeStep));
+    if (msg.stop)
+    {
+        stopRequested = true;
+    }
+    else
+    {
+        if (msg.endTime <= runTime.value())
+        {
+            FatalErrorInFunction
+                << "step " << exchangeStep << ": end_time " << msg.endTime
+                << " is not after the current time " << runTime.value() << exit(FatalError);
+        }
+        macroEndTime = msg.endTime;
+        if (runTime.endTime().value() < macroEndTime)
+        {
+            runTime.setEndTime(macroEndTime);
+        }
+        alphaSolid.primitiveFieldRef() = msg.alphaSolid;
+        alphaSolid.correctBoundaryConditions();
+        Us.primitiveFieldRef() = msg.Us;
+        Us.correctBoundaryConditions();
+        Ksl.primitiveFieldRef() = msg.Ksl;
+        Ksl.correctBoundaryConditions();
+        Info<< "Exchange: step " << exchangeStep << " received, advancing to "
+            << macroEndTime << nl << endl;
+    }
+}

@@ -1,0 +1,3 @@
+// demInterFoam: face densities used by the VoF alpha equations
+const dimensionedScalar& rho1f(rho1);
+const dimensionedScalar& rho2f(rho2);
