@@ -354,10 +354,15 @@ class Simulation:
             u, m/s.
         """
         ids = self.bodies.body_id
+        # the totals of the last force evaluation feed the next half kick: update them too
         if force is not None:
-            self.ext_force[:] = np.asarray(force)[ids]
+            new = np.asarray(force)[ids]
+            self.force += new - self.ext_force
+            self.ext_force[:] = new
         if torque is not None:
-            self.ext_torque[:] = np.asarray(torque)[ids]
+            new = np.asarray(torque)[ids]
+            self.torque += new - self.ext_torque
+            self.ext_torque[:] = new
         if beta is not None:
             self.beta[:] = np.asarray(beta)[ids]
         if fluid_velocity is not None:

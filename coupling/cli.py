@@ -1,0 +1,122 @@
+"""The ``gravelfoam`` command.
+
+``gravelfoam run SCENE.toml --out DIR [--overwrite | --resume]``
+    Check the scene, then run it (dry or quiescent DEM; coupled CFD-DEM when the scene says
+    ``fluid = "coupled"``), writing DIR/particles.h5 and ParaView files. ``--resume``
+    continues the run in DIR from its last checkpoint (``run.checkpoint_interval``).
+``gravelfoam post DIR [DIR2] [--reference TOML]``
+    Post-process run folders (metrics.json, figures, report) into DIR/results.
+``gravelfoam case SCENE... --out ROOT``
+    Run each scene into ROOT/<scene name>, then post-process them side by side.
+
+Exit status: 0 done; 2 an error in the input (scene, output folder, missing OpenFOAM),
+reported as one message before any computing; 3 a DEM fault (a body with a non-finite state
+or above ``run.max_speed``: the message names the body, its state and the step); 4 an
+operating-system error while writing (e.g. a full disk: what was written before stays
+readable and the last checkpoint intact); 128 + signal after SIGINT/SIGTERM (130 for Ctrl-C),
+with a final checkpoint written.
+"""
+
+import argparse
+import errno
+import sys
+from pathlib import Path
+
+from coupling.config import SceneError, load_scene
+from coupling.errors import FoamNotInstalledError
+from coupling.run_folder import RunFolderError
+
+
+def _run_scene(scene_path, out_dir, overwrite, resume=False):
+    scene = load_scene(scene_path)
+    if scene.fluid == "coupled":
+        from coupling.coupled_driver import CoupledRun
+
+        if resume:
+            return CoupledRun(scene, out_dir, overwrite=overwrite, resume=resume).run()
+        return CoupledRun(scene, out_dir, overwrite=overwrite).run()
+    from coupling.dem_driver import DemRun
+
+    return DemRun(scene, out_dir, overwrite=overwrite, resume=resume).run()
+
+
+def _run_error(exc):
+    """Exit status and message of an error raised by a run, or None to let it propagate."""
+    fault = sys.modules.get("dem.simulation")
+    if fault is not None and isinstance(exc, fault.ParticleFault):
+        return 3, f"DEM fault: {exc}"
+    exit_code = getattr(exc, "exit_code", None)
+    if getattr(exc, "run_status", None) == "interrupted" and exit_code:
+        return exit_code, f"interrupted: {exc}"
+    if isinstance(exc, KeyboardInterrupt):
+        return 130, "interrupted"
+    if isinstance(exc, OSError):
+        what = exc.filename or "the output folder"
+        text = exc.strerror or str(exc)
+        hint = ""
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT) or "errno = 28" in str(exc):  # HDF5
+            hint = (
+                "; the frames written before stay readable and the last checkpoint (if any) "
+                "is intact: free space, then continue with --resume"
+            )
+        return 4, f"cannot write {what}: {text}{hint}"
+    return None
+
+
+def _post(dirs, reference):
+    from postprocess.cli import main as post_main
+
+    argv = [str(d) for d in dirs]
+    if reference:
+        argv += ["--reference", str(reference)]
+    return post_main(argv)
+
+
+def main(argv=None):
+    """Entry point of the console script; returns the exit status."""
+    parser = argparse.ArgumentParser(prog="gravelfoam", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run one scene")
+    run.add_argument("scene", type=Path)
+    run.add_argument("--out", type=Path, required=True)
+    mode = run.add_mutually_exclusive_group()
+    mode.add_argument("--overwrite", action="store_true", help="replace a run in --out")
+    mode.add_argument(
+        "--resume", action="store_true", help="continue the run in --out from its last checkpoint"
+    )
+    post = sub.add_parser("post", help="post-process run folders")
+    post.add_argument("dirs", type=Path, nargs="+")
+    post.add_argument("--reference", type=Path)
+    case = sub.add_parser("case", help="run scenes and post-process them together")
+    case.add_argument("scenes", type=Path, nargs="+")
+    case.add_argument("--out", type=Path, required=True)
+    case.add_argument("--overwrite", action="store_true")
+    case.add_argument("--reference", type=Path)
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "run":
+            h5 = _run_scene(args.scene, args.out, args.overwrite, args.resume)
+            print(f"particles: {h5}")
+            return 0
+        if args.command == "post":
+            return _post(args.dirs, args.reference)
+        scenes = [load_scene(p) for p in args.scenes]  # check all before running any
+        dirs = []
+        for path, scene in zip(args.scenes, scenes, strict=True):
+            out = args.out / scene.name
+            _run_scene(path, out, args.overwrite)
+            dirs.append(out)
+        return _post(dirs, args.reference)
+    except (SceneError, RunFolderError, FoamNotInstalledError) as exc:
+        print(f"gravelfoam: error: {exc}", file=sys.stderr)
+        return 2
+    except (Exception, KeyboardInterrupt) as exc:
+        handled = _run_error(exc)
+        if handled is None:
+            raise
+        print(f"gravelfoam: error: {handled[1]}", file=sys.stderr)
+        return handled[0]
+
+
+if __name__ == "__main__":
+    sys.exit(main())

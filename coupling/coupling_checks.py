@@ -1,0 +1,360 @@
+"""Stability and validity checks of a coupled CFD-DEM scene, before it runs.
+
+Three numbers are checked against the macro step ``dt_m = fluid_dt * fluid_steps_per_macro``
+(the coupling interval) and the fluid cell size ``h``:
+
+* the particle response time ``tau_p = rho_s d^2 / (18 mu f(Re))``, ``f = 1 + 0.15 Re^0.687``
+  (Schiller-Naumann), ``Re`` at the isolated terminal slip velocity;
+* the particle Courant number ``C = v_max dt_m / h``;
+* the cell/particle size ratio ``h / d`` (unresolved: cells of at least about 3 d, so that the
+  void fraction of a cell averages over particles; resolved: at least 8 cells per d).
+
+Which case must be an error, and why
+------------------------------------
+The classical bound ``dt_m < 2 tau_p`` is the stability limit of an *explicit* drag
+``F = beta (u - v^n)`` held over the interval (forward Euler on ``dv/dt = (u - v) / tau_p``).
+This driver does not do that: the DEM integrates ``beta (u - v)`` implicitly in every half
+kick with the current ``v`` (beta fixed over the macro step), and the fluid integrates
+``-Ksl (U - Us)`` implicitly too, so the particle-fluid relaxation of one cell is stable for
+any interval (the slip decays by ``a b`` per step with ``0 < a, b < 1``, ``a`` and ``b`` the
+particle's and fluid's relaxation factors). ``dt_m > tau_p`` is therefore only a *warning*:
+the particle then settles to the fluid velocity of ``t_n`` within one interval, which lags by
+up to a macro step (an accuracy question).
+
+What does diverge is the lagged *displacement* feedback of a dense bed. In a bed of fluid
+fraction eps (a closed column: no net volume flux, ``eps u + (1 - eps) v = 0``) the fluid
+velocity and the pressure gradient the particles see at ``t_n`` are set by the particles'
+own velocity at ``t_n``: ``u_n = -r v_n`` and ``-grad p_n`` gives a force ``-r beta (v_n -
+u_n)`` with ``r = (1 - eps) / eps``. Only the ``beta (u - v)`` part is implicit; over one
+macro step the body velocity then obeys (``a`` the relaxation factor of the implicit drag over
+the interval, ``a = (1 + dt / (2 tau_b))^(-2 m)`` for ``m`` DEM steps of ``dt``)::
+
+    v_{n+1} = G v_n,   G = a - (1 - a) r (2 + r) = a - (1 - a) (1 / eps^2 - 1)
+
+``|G| > 1`` (an oscillation that doubles the bed velocity every few steps) exactly when
+``a < 1 - 2 eps^2``: impossible for ``eps >= 1 / sqrt(2)`` (dilute suspensions are always
+stable), and for ``eps < 1 / sqrt(2)`` when ``dt_m > tau_b ln(1 / (1 - 2 eps^2))`` (exact
+exponential relaxation; the implicit half kicks are slightly more stable). Here
+``tau_b = m_p / beta(eps)`` is the relaxation time of a particle in the bed (beta from the
+scene's drag law at the bed's fluid fraction and at the slip that carries the bed's buoyant
+weight, so ``tau_b = rho_s w / ((rho_s - rho_f) g)``), which is small for light or fine
+particles: that is the "light particle with a long coupling interval" case, and it is an
+error. (40 mm gravel at eps = 0.38, Beetstra: tau_b = 0.12 s, limit 42 ms.)
+:func:`lagged_bed_amplification` is the formula; the tests iterate the recurrence.
+
+A particle Courant number above 1 is also an error: a particle then crosses more than a cell
+per macro step, so the fluid fields it was given (interpolated where it was at ``t_n``) are
+not the ones around it, and the solid fraction the fluid receives jumps by a whole particle
+volume between cells in one interval (an ``O(alpha_s / dt_m)`` source in continuity). Above
+0.5 it is a warning. Size ratios outside the ranges above are warnings (the model is
+inaccurate there, not unstable).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from coupling.drag import drag_beta
+
+#: Particle Courant number above which a scene is refused / warned about.
+COURANT_ERROR = 1.0
+COURANT_WARN = 0.5
+#: Unresolved coupling wants cells at least this many particle diameters wide.
+UNRESOLVED_CELLS_PER_D = 3.0
+#: Resolved coupling wants at least this many cells per particle diameter.
+RESOLVED_CELLS_PER_D = 8.0
+
+
+class CouplingStabilityError(ValueError):
+    """The coupled scene would diverge with these settings (the message has the numbers)."""
+
+
+class CouplingWarning(UserWarning):
+    """A coupled scene outside the range where the coupling model is accurate."""
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One check result.
+
+    Attributes
+    ----------
+    name : str
+        ``"response_time"``, ``"dense_bed"``, ``"courant"`` or ``"size_ratio"``.
+    level : str
+        ``"ok"``, ``"warning"`` or ``"error"``.
+    value, limit : float
+        The checked number and its bound.
+    message : str
+        One line with the numbers.
+    """
+
+    name: str
+    level: str
+    value: float
+    limit: float
+    message: str
+
+
+def terminal_velocity(d, rho_s, rho_f, mu, g=9.81, n_iter=60):
+    """Isolated-sphere terminal velocity with the Schiller-Naumann drag, m/s.
+
+    Solves ``(rho_s - rho_f) g pi d^3 / 6 = 3 pi mu d w (1 + 0.15 Re^0.687)``,
+    ``Re = rho_f d w / mu`` (Re < 1000), by fixed-point iteration on the correction.
+
+    Parameters
+    ----------
+    d : float
+        Diameter, m.
+    rho_s, rho_f : float
+        Particle and fluid densities, kg/m^3.
+    mu : float
+        Fluid dynamic viscosity, Pa s.
+    g : float
+        Gravity magnitude, m/s^2.
+    """
+    w_stokes = abs(rho_s - rho_f) * g * d * d / (18.0 * mu)
+    w = w_stokes
+    for _ in range(n_iter):
+        re = min(rho_f * d * w / mu, 1000.0)
+        w_new = w_stokes / (1.0 + 0.15 * re**0.687)
+        if abs(w_new - w) <= 1e-14 * w_stokes:
+            return w_new
+        w = 0.5 * (w + w_new)
+    return w
+
+
+def response_time(d, rho_s, rho_f, mu, slip=None, g=9.81):
+    """Particle response time ``rho_s d^2 / (18 mu (1 + 0.15 Re^0.687))``, s.
+
+    Parameters
+    ----------
+    d, rho_s, rho_f, mu : float
+        m, kg/m^3, kg/m^3, Pa s.
+    slip : float, optional
+        Slip speed for Re, m/s; default the terminal velocity (:func:`terminal_velocity`).
+    g : float
+        m/s^2.
+    """
+    w = terminal_velocity(d, rho_s, rho_f, mu, g) if slip is None else float(slip)
+    re = min(rho_f * d * w / mu, 1000.0)
+    return rho_s * d * d / (18.0 * mu * (1.0 + 0.15 * re**0.687))
+
+
+def relaxation_factor(dt_macro, tau, n_sub=None):
+    """Factor by which the implicit drag reduces the slip over one macro step.
+
+    ``(1 + dt / (2 tau))^(-2 n_sub)`` for ``n_sub`` DEM steps of ``dt = dt_macro / n_sub``
+    (two implicit half kicks each); ``exp(-dt_macro / tau)`` when ``n_sub`` is None.
+    """
+    if n_sub is None:
+        return math.exp(-dt_macro / tau)
+    h = dt_macro / n_sub
+    return (1.0 + 0.5 * h / tau) ** (-2 * int(n_sub))
+
+
+def lagged_bed_amplification(dt_macro, tau_b, eps, n_sub=None):
+    """Growth factor G of the bed velocity per macro step (see the module docstring).
+
+    Parameters
+    ----------
+    dt_macro : float
+        Coupling interval, s.
+    tau_b : float
+        Particle relaxation time in the bed, ``m_p / beta(eps)``, s.
+    eps : float
+        Fluid fraction of the bed, (0, 1].
+    n_sub : int, optional
+        DEM steps per macro step (implicit half kicks); None: exact relaxation.
+    """
+    a = relaxation_factor(dt_macro, tau_b, n_sub)
+    return a - (1.0 - a) * (1.0 / (eps * eps) - 1.0)
+
+
+def dense_bed_interval_limit(tau_b, eps):
+    """Longest stable coupling interval of a bed, ``tau_b ln(1 / (1 - 2 eps^2))``, s.
+
+    ``inf`` for ``eps >= 1 / sqrt(2)`` (exact-relaxation bound; see the module docstring).
+    """
+    q = 1.0 - 2.0 * eps * eps
+    if q <= 0.0:
+        return math.inf
+    return tau_b * math.log(1.0 / q)
+
+
+def bed_slip_velocity(d, rho_s, rho_f, mu, eps, drag_law, g=9.81):
+    """Slip speed at which the drag in a bed carries the buoyant weight, m/s.
+
+    Solves ``beta(w, eps) w = |rho_s - rho_f| g pi d^3 / 6`` by bisection on log w (the
+    drag of every law grows with w); 0 for a neutrally buoyant particle.
+    """
+    weight = abs(rho_s - rho_f) * g * math.pi / 6.0 * d**3
+    if weight == 0.0:
+        return 0.0
+    lo, hi = 1e-12, 1e3
+    for _ in range(200):
+        mid = math.sqrt(lo * hi)
+        if float(drag_beta(drag_law, d, mid, eps, rho_f, mu)) * mid > weight:
+            hi = mid
+        else:
+            lo = mid
+        if hi / lo < 1.0 + 1e-12:
+            break
+    return math.sqrt(lo * hi)
+
+
+def bed_relaxation_time(d, rho_s, rho_f, mu, eps, drag_law, slip=None, g=9.81):
+    """``m_p / beta`` of a particle of diameter d in a bed of fluid fraction eps, s.
+
+    ``slip`` (m/s) defaults to the bed's own slip (:func:`bed_slip_velocity`): the drag
+    that carries the particles' buoyant weight, so that ``tau_b = rho_s w / ((rho_s -
+    rho_f) g)``.
+    """
+    if slip is None:
+        slip = bed_slip_velocity(d, rho_s, rho_f, mu, eps, drag_law, g)
+    beta = float(drag_beta(drag_law, d, slip, eps, rho_f, mu))
+    return rho_s * math.pi / 6.0 * d**3 / beta
+
+
+def check_coupling(
+    *,
+    d_min,
+    d_max,
+    rho_s,
+    rho_f,
+    mu,
+    dt_macro,
+    n_sub,
+    cell_size,
+    mode,
+    v_max,
+    eps_bed,
+    drag_law,
+    g=9.81,
+):
+    """All checks of a coupled scene; returns a list of :class:`Finding`.
+
+    Parameters
+    ----------
+    d_min, d_max : float
+        Smallest and largest particle diameters, m.
+    rho_s, rho_f, mu : float
+        Solid and water densities (kg/m^3), water viscosity (Pa s).
+    dt_macro : float
+        Coupling interval, s.
+    n_sub : int
+        DEM steps per macro step.
+    cell_size : float
+        Fluid cell edge, m.
+    mode : str
+        ``"unresolved"`` or ``"resolved"``.
+    v_max : float
+        Largest particle speed expected, m/s.
+    eps_bed : float
+        Smallest fluid fraction expected (the densest bed), (0, 1].
+    drag_law : str
+        The scene's drag law (for the bed relaxation time).
+    g : float
+        Gravity magnitude, m/s^2.
+    """
+    out = []
+    tau = response_time(d_min, rho_s, rho_f, mu, g=g)
+    ratio = dt_macro / tau
+    level = "warning" if ratio > 1.0 else "ok"
+    out.append(
+        Finding(
+            "response_time",
+            level,
+            dt_macro,
+            tau,
+            f"coupling interval {dt_macro:.3g} s vs particle response time tau_p = {tau:.3g} s "
+            f"(d = {d_min:.3g} m, Re-corrected): ratio {ratio:.3g}"
+            + (
+                "; the implicit drag keeps it stable, but the particles relax within one interval"
+                " to a fluid velocity lagged by up to a macro step"
+                if ratio > 1.0
+                else ""
+            ),
+        )
+    )
+
+    eps = float(np.clip(eps_bed, 1e-3, 1.0))
+    tau_b = bed_relaxation_time(d_min, rho_s, rho_f, mu, eps, drag_law, g=g)
+    limit = dense_bed_interval_limit(tau_b, eps)
+    amp = lagged_bed_amplification(dt_macro, tau_b, eps, n_sub)
+    level = "error" if abs(amp) > 1.0 else "ok"
+    out.append(
+        Finding(
+            "dense_bed",
+            level,
+            dt_macro,
+            limit,
+            f"dense bed (fluid fraction {eps:.3g}, tau_b = {tau_b:.3g} s): lagged displacement "
+            f"feedback amplifies the bed velocity by |G| = {abs(amp):.3g} per macro step; stable "
+            f"coupling interval <= {limit:.3g} s, given {dt_macro:.3g} s",
+        )
+    )
+
+    courant = v_max * dt_macro / cell_size
+    level = "error" if courant > COURANT_ERROR else ("warning" if courant > COURANT_WARN else "ok")
+    out.append(
+        Finding(
+            "courant",
+            level,
+            courant,
+            COURANT_ERROR,
+            f"particle Courant number v_max dt_macro / dx = {v_max:.3g} * {dt_macro:.3g} / "
+            f"{cell_size:.3g} = {courant:.3g} (warn > {COURANT_WARN}, error > {COURANT_ERROR})",
+        )
+    )
+
+    if mode == "resolved":
+        cells = d_min / cell_size
+        level = "warning" if cells < RESOLVED_CELLS_PER_D else "ok"
+        msg = (
+            f"resolved coupling: {cells:.3g} cells per smallest diameter "
+            f"(needs >= {RESOLVED_CELLS_PER_D:g})"
+        )
+        out.append(Finding("size_ratio", level, cells, RESOLVED_CELLS_PER_D, msg))
+    else:
+        ratio = cell_size / d_max
+        level = "warning" if ratio < UNRESOLVED_CELLS_PER_D else "ok"
+        msg = (
+            f"unresolved coupling: cell / largest diameter = {ratio:.3g} "
+            f"(needs >~ {UNRESOLVED_CELLS_PER_D:g})"
+        )
+        out.append(Finding("size_ratio", level, ratio, UNRESOLVED_CELLS_PER_D, msg))
+    return out
+
+
+def report_findings(findings, log=None):
+    """Warn about (``CouplingWarning`` + a ``log`` line) and raise on the findings.
+
+    Parameters
+    ----------
+    findings : list of Finding
+    log : callable(str), optional
+        Receives one line per warning or error (e.g. the run log).
+
+    Raises
+    ------
+    CouplingStabilityError
+        If any finding is an error (all errors in the message).
+    """
+    errors = []
+    for f in findings:
+        if f.level == "ok":
+            continue
+        line = f"coupling check {f.name}: {f.level}: {f.message}"
+        if log is not None:
+            log(line)
+        if f.level == "warning":
+            warnings.warn(line, CouplingWarning, stacklevel=2)
+        else:
+            errors.append(line)
+    if errors:
+        raise CouplingStabilityError("; ".join(errors))

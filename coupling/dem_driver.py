@@ -1,0 +1,368 @@
+"""Run a scene whose fluid is ``"none"`` (dry DEM) or ``"quiescent"`` (still water, no CFD).
+
+Steps: check the scene, prepare and lock the output folder, write ``scene.resolved.toml``,
+build or pack the bodies (``packing.json`` reports the packing), then advance the DEM to
+``time.end`` writing ``particles.h5`` every ``time.output_interval`` (frame 0 = the start,
+when the gate is still in place), with progress and an ETA on stderr; ParaView files
+(``vtk/particles.pvd``) are written from the particle file at the end.
+
+Checkpoints (:mod:`coupling.checkpoint`): with ``run.checkpoint_interval > 0`` the full DEM
+state is saved to ``checkpoint.npz`` after the first output frame at or past each multiple of
+the interval (checkpoints fall on output times, so the particle file and the checkpoint agree).
+``resume=True`` continues a run folder from its last complete checkpoint: the particle file is
+reopened and its frames after the checkpoint time are dropped, then the run goes on exactly as
+if it had never stopped. SIGINT or SIGTERM during the time loop stops the run cleanly at the
+next check (every few hundred steps): a final checkpoint is written, the marker says
+``"interrupted"`` and :class:`RunInterrupted` is raised (the CLI exits with 128 + signal).
+"""
+
+import json
+import math
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from coupling.checkpoint import (
+    bodies_from_checkpoint,
+    latest_checkpoint,
+    restore_simulation,
+    save_checkpoint,
+)
+from coupling.config import scene_to_dict, write_resolved_scene
+from coupling.progress import Progress
+from coupling.run_folder import RunFolder, RunFolderError
+from coupling.scene_build import (
+    contact_material,
+    packing_of,
+    shape_set,
+    time_step,
+    walls_of,
+)
+from coupling.toml_write import dumps_toml
+from dem.output import ParticleFileWriter, export_paraview, read_particle_file
+from dem.simulation import Simulation
+from dem.state import build_bodies
+
+
+def _write_json_atomic(path, data):
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+class RunInterrupted(RuntimeError):
+    """The run was stopped by a signal after writing a final checkpoint.
+
+    Attributes
+    ----------
+    signum : int
+        The signal (``signal.SIGINT`` or ``signal.SIGTERM``).
+    exit_code : int
+        128 + signum (130 for SIGINT), the shell's convention.
+    run_status : str
+        ``"interrupted"`` (the run marker's status).
+    """
+
+    run_status = "interrupted"
+
+    def __init__(self, message, signum):
+        super().__init__(message)
+        self.signum = int(signum)
+        self.exit_code = 128 + self.signum
+
+
+class _StopSignals:
+    """Turn SIGINT/SIGTERM into a flag while the time loop runs (main thread only).
+
+    Outside the loop (``armed`` False) a signal raises KeyboardInterrupt at once, as Python's
+    default handler does.
+    """
+
+    def __init__(self):
+        self.signum = None
+        self.armed = False
+        self._previous = {}
+
+    def _handler(self, signum, frame):
+        if self.signum is None:
+            self.signum = signum
+        if not self.armed:
+            raise KeyboardInterrupt
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
+
+#: DEM steps between checks for a stop signal.
+QUIESCENT_EVERY = 10
+STEPS_PER_CHECK = 200
+
+
+class DemRun:
+    """A dry or quiescent-water DEM run of one scene.
+
+    Parameters
+    ----------
+    scene : coupling.config.Scene
+    out_dir : str or Path
+    overwrite : bool
+    resume : bool
+        Continue the run in ``out_dir`` from its last complete checkpoint.
+    vtk : bool
+        Write ParaView files at the end.
+    """
+
+    def __init__(self, scene, out_dir, *, overwrite=False, resume=False, vtk=True):
+        if overwrite and resume:
+            raise RunFolderError("--overwrite and --resume exclude each other: choose one")
+        self.scene = scene
+        self.out = Path(out_dir)
+        self.overwrite = overwrite
+        self.resume = resume
+        self.vtk = vtk
+        self._signals = _StopSignals()
+        self.material = contact_material(scene)
+        self.walls = walls_of(scene)
+        self.shapes = shape_set(scene)
+        p = scene.particles
+        d_min = min(p.diameters) if p.source == "generated" else float(np.min(p.diameter))
+        self.dt, self.dt_limit = time_step(scene, self.shapes, d_min)
+        self.progress = Progress(scene.name, 0.0, scene.time.end)
+        self.timings = {}
+
+    # ------------------------------------------------------------------ bodies
+    def _bodies(self):
+        s = self.scene
+        p = s.particles
+        if p.source == "explicit":
+            shape_idx = np.array([self.shapes.index(n) for n in p.shape])
+            report = {"source": "explicit", "n_bodies": int(len(shape_idx))}
+            return build_bodies(
+                p.position,
+                p.diameter,
+                shape_idx,
+                self.shapes.templates,
+                self.material.density,
+                velocity=p.velocity,
+                angular_velocity=p.angular_velocity,
+            ), report
+        from dem.packing import RainPacker
+
+        packer = RainPacker(
+            packing_of(s, self.shapes),
+            self.shapes.templates,
+            self.material,
+            self.dt,
+            s.domain.lower,
+            s.domain.upper,
+            self.walls,
+            gravity=s.gravity,
+            periodic_y=s.domain.periodic_y,
+            skin=self._skin(),
+            progress=self.progress.message,
+        )
+        t0 = time.monotonic()
+        packed = packer.pack()
+        self.timings["packing_s"] = time.monotonic() - t0
+        report = {
+            "source": "generated",
+            **packed["report"],
+            "wall_time_s": self.timings["packing_s"],
+        }
+        return build_bodies(
+            packed["position"],
+            packed["diameter"],
+            packed["shape"],
+            self.shapes.templates,
+            self.material.density,
+            quaternion=packed["quaternion"],
+        ), report
+
+    def _skin(self):
+        p = self.scene.particles
+        d_max = max(p.diameters) if p.source == "generated" else float(np.max(p.diameter))
+        return self.scene.neighbours.skin * d_max
+
+    def simulation(self, bodies, spheres):
+        """The :class:`dem.simulation.Simulation` of this scene for the given bodies."""
+        s = self.scene
+        return Simulation(
+            bodies,
+            spheres,
+            self.material,
+            self.dt,
+            s.domain.lower,
+            s.domain.upper,
+            walls=self.walls,
+            gravity=s.gravity,
+            periodic_y=s.domain.periodic_y,
+            skin=self._skin(),
+            sort_every=s.neighbours.sort_every,
+            max_speed=s.run.max_speed,
+        )
+
+    # ------------------------------------------------------------------ running
+    def run(self):
+        """Run the scene; returns the path of ``particles.h5``.
+
+        Raises
+        ------
+        RunInterrupted
+            After SIGINT/SIGTERM, once the final checkpoint is written.
+        dem.simulation.ParticleFault
+            At the first step with a non-finite or too fast body (the particle file keeps the
+            frames before it).
+        RunFolderError
+            If the folder cannot be used, or ``resume`` finds no checkpoint fitting the scene.
+        """
+        s = self.scene
+        with (
+            self._signals,
+            RunFolder(self.out, s.name, overwrite=self.overwrite, resume=self.resume) as folder,
+        ):
+            scene_text = dumps_toml(scene_to_dict(s))
+            if self.resume:
+                sim, next_frame = self._resumed_simulation(scene_text)
+            else:
+                write_resolved_scene(s, self.out)
+                self.progress.message(f"DEM step {self.dt:.4g} s; {self.dt_limit.describe()}")
+                (bodies, spheres), report = self._bodies()
+                _write_json_atomic(self.out / "packing.json", report)
+                sim = self.simulation(bodies, spheres)
+                next_frame = 0
+            fluid = self._fluid_model(sim)
+            h5 = self.out / "particles.h5"
+            t_wall = time.monotonic()
+            with ParticleFileWriter(
+                h5,
+                diameter=sim._in_user_order(sim.bodies.diameter),
+                mass=sim._in_user_order(sim.bodies.mass),
+                shape_index=sim._in_user_order(sim.bodies.shape),
+                shapes=self.shapes.as_output_dict(),
+                attrs={"scene": scene_text, "dt": self.dt, "units": "SI"},
+                resume=self.resume,
+                keep_until=sim.time if self.resume else None,
+            ) as writer:
+                if next_frame == 0:
+                    self._append(writer, sim)
+                    next_frame = 1
+                self._time_loop(sim, fluid, writer, next_frame, scene_text)
+            self.timings["dem_s"] = time.monotonic() - t_wall
+            self.progress.update(sim.time, force=True)
+            if self.vtk:
+                export_paraview(read_particle_file(h5), self.out / "vtk")
+            folder.write_marker("finished", timings=self.timings, n_steps=sim.n_steps)
+        return h5
+
+    def _resumed_simulation(self, scene_text):
+        found = latest_checkpoint(self.out)
+        if found is None:
+            raise RunFolderError(
+                f"--resume: {self.out} holds no complete checkpoint (set "
+                "run.checkpoint_interval > 0 to write them); use --overwrite to start again"
+            )
+        path, data = found
+        meta = data["meta"]
+        if meta.get("scene") != scene_text:
+            raise RunFolderError(
+                f"--resume: the checkpoint {path} was written for another scene (or other "
+                f"settings) than {self.scene.source_path}; resume with the same scene file"
+            )
+        bodies, spheres = bodies_from_checkpoint(data)
+        sim = self.simulation(bodies, spheres)
+        restore_simulation(sim, data)
+        self.progress.message(f"resuming from {path.name} at t = {sim.time:.6g} s")
+        return sim, int(meta["next_frame"])
+
+    def _checkpoint(self, sim, next_frame, scene_text):
+        save_checkpoint(sim, self.out, meta={"scene": scene_text, "next_frame": next_frame})
+
+    def _time_loop(self, sim, fluid, writer, first_frame, scene_text):
+        s = self.scene
+        interval = s.run.checkpoint_interval
+        n_out = int(round(s.time.end / s.time.output_interval))
+        last_ck = math.floor(sim.time / interval + 1e-9) if interval > 0 else 0
+        for k in range(first_frame, n_out + 1):
+            t_next = min(k * s.time.output_interval, s.time.end)
+            self._signals.armed = True
+            try:
+                stopped = self._advance(sim, t_next, fluid)
+            finally:
+                self._signals.armed = False
+            if stopped:
+                self._checkpoint(sim, k, scene_text)
+                name = signal.Signals(self._signals.signum).name
+                raise RunInterrupted(
+                    f"{name}: run stopped at t = {sim.time:.6g} s (step {sim.n_steps}); "
+                    f"checkpoint written, continue with --resume",
+                    self._signals.signum,
+                )
+            self._append(writer, sim)
+            self.progress.update(
+                sim.time, f"({sim.bodies.n} bodies, {sim.neighbours.n_builds} list builds)"
+            )
+            if interval > 0:
+                n_ck = math.floor(sim.time / interval + 1e-9)
+                if n_ck > last_ck or k == n_out:
+                    self._checkpoint(sim, k + 1, scene_text)
+                    last_ck = n_ck
+
+    def _fluid_model(self, sim):
+        if self.scene.fluid != "quiescent":
+            return None
+        from coupling.quiescent import QuiescentFluid
+
+        fp = self.scene.fluid_properties
+        # loads every QUIESCENT_EVERY DEM steps: a lag far below the particles' response time
+        return QuiescentFluid(
+            water_level=fp.water_level,
+            density=fp.density,
+            viscosity=fp.viscosity,
+            air_density=fp.air_density,
+            air_viscosity=fp.air_viscosity,
+            drag_law=fp.drag_law,
+            added_mass=fp.added_mass,
+            eps="local",
+            every=QUIESCENT_EVERY,
+        )
+
+    def _advance(self, sim, t_next, fluid):
+        """Advance to ``t_next``; returns True if a stop signal came first."""
+        if fluid is None:
+            while True:
+                n = int(math.floor((t_next - sim.time) / sim.dt + 0.5))
+                if n <= 0:
+                    return False
+                sim.step(min(n, STEPS_PER_CHECK))
+                if self._signals.signum is not None:
+                    return True
+        while sim.time < t_next - 0.5 * sim.dt:
+            fluid.apply(sim)
+            n = max(1, min(fluid.every, int(round((t_next - sim.time) / sim.dt))))
+            sim.step(n)
+            if self._signals.signum is not None:
+                return True
+        return False
+
+    @staticmethod
+    def _append(writer, sim):
+        snap = sim.snapshot()
+        writer.append(
+            sim.time,
+            snap["position"],
+            snap["velocity"],
+            snap["quaternion"],
+            snap["angular_velocity"],
+        )

@@ -1,0 +1,312 @@
+"""Random-rain packing, set by set, as in the paper (section 3.1), then settling.
+
+Each *set* holds the whole size distribution: the number of bodies of class k is
+proportional to ``f_k / d_k^3`` (``f_k`` = volume fraction), with equal numbers of every
+shape in every class, scaled so the rarest class has one body per shape. Sets are dropped
+one after the other: the bodies of a set are put on a jittered lattice (no overlaps) in a
+slab just above the current top of the pile, in random order and random orientations, and
+fall under gravity until the set has landed (its kinetic energy per unit mass falls below a
+threshold). When every set is in, the pile settles until its kinetic energy per unit mass is
+below ``settle_kinetic_energy`` (J/kg), bodies whose centres lie above the fill height are
+removed, and it settles again.
+
+The number of sets is ``ceil(V_fill * phi_guess / V_set)`` unless given. When a set is
+smaller than one lattice layer of the region, several consecutive sets are dropped together
+(set k below set k + 1 in the lattice, so the set-by-set order of the paper is kept); this
+only saves the idle fall time of tiny drops.
+"""
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from dem.quaternion import random_unit_quaternions
+from dem.simulation import Simulation
+from dem.state import build_bodies
+
+
+@dataclass(frozen=True)
+class RainPacking:
+    """Parameters of a rain packing (all SI).
+
+    Attributes
+    ----------
+    region_lower, region_upper : tuple of float
+        Box the block fills (x, y bounds of the rain; z from region_lower[2]), m.
+    fill_height : float
+        Height of the block above region_lower[2], m.
+    diameters : tuple of float
+        Size classes (volume-equivalent diameters), m.
+    volume_fractions : tuple of float
+        Volume fraction of each class (sum 1).
+    shapes : tuple of int
+        Template indices used in equal numbers in every class.
+    n_sets : int
+        Number of sets; 0 = from the fill volume and ``solid_fraction_guess``.
+    solid_fraction_guess : float
+        Expected solid fraction of the packed block, -.
+    settle_kinetic_energy : float
+        Settled when kinetic energy per unit mass is below this, J/kg.
+    max_settle_time : float
+        Longest settling phase, s.
+    seed : int
+        Random seed.
+    """
+
+    region_lower: tuple
+    region_upper: tuple
+    fill_height: float
+    diameters: tuple
+    volume_fractions: tuple
+    shapes: tuple = (0,)
+    n_sets: int = 0
+    solid_fraction_guess: float = 0.6
+    settle_kinetic_energy: float = 1e-6
+    max_settle_time: float = 5.0
+    seed: int = 0
+
+
+def set_composition(diameters, volume_fractions, n_shapes):
+    """Bodies per size class and shape in one set.
+
+    Returns
+    -------
+    ndarray, shape (K, n_shapes), int
+        At least one body per shape in the rarest class with a non-zero fraction.
+    """
+    d = np.asarray(diameters, float)
+    f = np.asarray(volume_fractions, float)
+    weight = np.where(f > 0, f / d**3, 0.0)
+    base = weight / weight[weight > 0].min()
+    per_shape = np.rint(base).astype(int)
+    return np.repeat(per_shape[:, None], n_shapes, axis=1)
+
+
+class RainPacker:
+    """Packs a block by rain inside the walls of a scene.
+
+    Parameters
+    ----------
+    packing : RainPacking
+    templates : sequence
+        Shape templates (see :func:`dem.state.build_bodies`).
+    material : dem.material.ContactMaterial
+    dt : float
+        DEM step, s.
+    domain_lower, domain_upper : array_like, shape (3,)
+    walls : sequence of dem.walls.Wall
+        All walls are kept in place during packing (the gate too).
+    gravity : array_like, shape (3,)
+    periodic_y : bool
+    skin : float
+        Verlet skin, m.
+    progress : callable, optional
+        Called with a one-line status string.
+    """
+
+    def __init__(
+        self,
+        packing,
+        templates,
+        material,
+        dt,
+        domain_lower,
+        domain_upper,
+        walls,
+        gravity=(0.0, 0.0, -9.81),
+        periodic_y=False,
+        skin=None,
+        progress=None,
+    ):
+        self.p = packing
+        self.templates = list(templates)
+        self.material = material
+        self.dt = dt
+        self.lower = np.asarray(domain_lower, float)
+        self.upper = np.asarray(domain_upper, float)
+        self.walls = [dataclasses.replace(w, remove_at=math.inf) for w in walls]
+        self.gravity = np.asarray(gravity, float)
+        self.periodic_y = periodic_y
+        self.skin = skin
+        self.progress = progress or (lambda msg: None)
+        self.rng = np.random.default_rng(packing.seed)
+
+    # ------------------------------------------------------------------ geometry
+    def _bounding_diameter(self, shape, diameter):
+        t = self.templates[shape]
+        reach = np.max(np.linalg.norm(t.sphere_offsets, axis=1) + t.sphere_radii)
+        return 2.0 * reach * diameter
+
+    def set_bodies(self):
+        """Diameters and shape indices of one set, shuffled: (d (n,), shape (n,))."""
+        comp = set_composition(self.p.diameters, self.p.volume_fractions, len(self.p.shapes))
+        d, s = [], []
+        for k, dk in enumerate(self.p.diameters):
+            for j, shape in enumerate(self.p.shapes):
+                d += [dk] * int(comp[k, j])
+                s += [shape] * int(comp[k, j])
+        order = self.rng.permutation(len(d))
+        return np.asarray(d, float)[order], np.asarray(s, np.int64)[order]
+
+    def n_sets(self):
+        """Number of sets to drop."""
+        if self.p.n_sets > 0:
+            return self.p.n_sets
+        d, s = self.set_bodies()
+        v_set = float(np.sum([self.templates[k].volume for k in s] * d**3))
+        lo, hi = np.asarray(self.p.region_lower), np.asarray(self.p.region_upper)
+        area = (hi[0] - lo[0]) * (hi[1] - lo[1])
+        return max(1, math.ceil(area * self.p.fill_height * self.p.solid_fraction_guess / v_set))
+
+    def _layer_counts(self, spacing):
+        """Lattice sites per layer along x and y for a spacing (m)."""
+        lo, hi = np.asarray(self.p.region_lower, float), np.asarray(self.p.region_upper, float)
+        nx = max(1, int((hi[0] - lo[0] - spacing) // spacing) + 1)
+        if self.periodic_y:
+            ny = max(1, int((hi[1] - lo[1]) // spacing))
+        else:
+            ny = max(1, int((hi[1] - lo[1] - spacing) // spacing) + 1)
+        return nx, ny
+
+    def _lattice(self, n, spacing, z0):
+        """n jittered lattice sites above z0 inside the region's x-y bounds, shape (n, 3)."""
+        lo = np.asarray(self.p.region_lower, float)
+        margin = 0.5 * spacing
+        nx, ny = self._layer_counts(spacing)
+        nz = math.ceil(n / (nx * ny))
+        gx = lo[0] + margin + spacing * np.arange(nx)
+        y0 = lo[1] + (0.0 if self.periodic_y else margin)
+        gy = y0 + spacing * np.arange(ny)
+        gz = z0 + margin + spacing * np.arange(nz)
+        sites = np.array(np.meshgrid(gx, gy, gz, indexing="ij")).reshape(3, -1).T
+        # whole layers from the bottom; the sites of a partly filled layer are random
+        sites = sites[np.lexsort((self.rng.random(len(sites)), sites[:, 2]))][:n]
+        jitter = self.rng.uniform(-0.05, 0.05, sites.shape) * spacing
+        return sites + jitter
+
+    # ------------------------------------------------------------------ running
+    def _simulation(self, pos, vel, quat, omega, diam, shape):
+        bodies, spheres = build_bodies(
+            pos,
+            diam,
+            shape,
+            self.templates,
+            self.material.density,
+            velocity=vel,
+            angular_velocity=omega,
+            quaternion=quat,
+        )
+        return Simulation(
+            bodies,
+            spheres,
+            self.material,
+            self.dt,
+            self.lower,
+            self.upper,
+            walls=self.walls,
+            gravity=self.gravity,
+            periodic_y=self.periodic_y,
+            skin=self.skin,
+        )
+
+    def _settle(self, sim, threshold, max_time, min_time=0.0):
+        total_mass = float(np.sum(sim.bodies.mass))
+        t_end = sim.time + max_time
+        chunk = max(1, int(0.01 / sim.dt))
+        t_start = sim.time
+        while sim.time < t_end:
+            sim.step(chunk)
+            ke = sim.kinetic_energy() / total_mass
+            if sim.time - t_start >= min_time and ke < threshold:
+                return ke
+        return sim.kinetic_energy() / total_mass
+
+    def pack(self):
+        """Run the packing.
+
+        Returns
+        -------
+        dict
+            ``position (N, 3)``, ``quaternion (N, 4)``, ``diameter (N,)``, ``shape (N,)``,
+            and ``report`` (sets, bodies, settle times, kinetic energies, solid fraction).
+        """
+        n_sets = self.n_sets()
+        pos = np.zeros((0, 3))
+        quat = np.zeros((0, 4))
+        diam = np.zeros(0)
+        shape = np.zeros(0, np.int64)
+        z_floor = float(self.p.region_lower[2])
+        settle_times = []
+        g = float(np.linalg.norm(self.gravity))
+        sets = [self.set_bodies() for _ in range(n_sets)]
+        spacing = 1.05 * max(
+            self._bounding_diameter(s, d)
+            for d_set, s_set in sets
+            for s, d in zip(s_set, d_set, strict=True)
+        )
+        per_drop = max(1, int(np.prod(self._layer_counts(spacing))) // max(len(sets[0][0]), 1))
+        done = 0
+        while done < n_sets:
+            group = sets[done : done + per_drop]
+            d_set = np.concatenate([g[0] for g in group])
+            s_set = np.concatenate([g[1] for g in group])
+            top = z_floor if len(pos) == 0 else float(np.max(pos[:, 2] + 0.5 * diam.max()))
+            sites = self._lattice(len(d_set), spacing, top)
+            pos = np.vstack([pos, sites])
+            quat = np.vstack([quat, random_unit_quaternions(len(d_set), self.rng)])
+            diam = np.concatenate([diam, d_set])
+            shape = np.concatenate([shape, s_set])
+            sim = self._simulation(pos, None, quat, None, diam, shape)
+            fall = float(np.max(sites[:, 2]) - top) + spacing
+            t_fall = math.sqrt(2.0 * fall / max(g, 1e-9))
+            t0 = sim.time
+            self._settle(
+                sim, 10.0 * self.p.settle_kinetic_energy, self.p.max_settle_time, min_time=t_fall
+            )
+            settle_times.append(sim.time - t0)
+            snap = sim.snapshot()
+            pos, quat = snap["position"], snap["quaternion"]
+            done += len(group)
+            self.progress(
+                f"packing: {done}/{n_sets} sets landed ({len(diam)} bodies, "
+                f"{settle_times[-1]:.2f} s simulated)"
+            )
+        ke_final = self._settle(sim, self.p.settle_kinetic_energy, self.p.max_settle_time)
+        snap = sim.snapshot()
+        pos, quat = snap["position"], snap["quaternion"]
+        keep = pos[:, 2] <= z_floor + self.p.fill_height
+        removed = int(np.count_nonzero(~keep))
+        if removed:
+            sim = self._simulation(
+                pos[keep],
+                snap["velocity"][keep],
+                quat[keep],
+                snap["angular_velocity"][keep],
+                diam[keep],
+                shape[keep],
+            )
+            ke_final = self._settle(sim, self.p.settle_kinetic_energy, self.p.max_settle_time)
+            snap = sim.snapshot()
+            pos, quat = snap["position"], snap["quaternion"]
+            diam, shape = diam[keep], shape[keep]
+        self.progress(
+            f"packing: settled, {len(diam)} bodies ({removed} above the fill height "
+            f"removed), kinetic energy {ke_final:.3g} J/kg"
+        )
+        report = {
+            "n_sets": n_sets,
+            "n_bodies": int(len(diam)),
+            "n_removed_above_fill": removed,
+            "set_settle_times_s": settle_times,
+            "final_kinetic_energy_J_per_kg": float(ke_final),
+            "settled": bool(ke_final < self.p.settle_kinetic_energy),
+        }
+        return {
+            "position": pos,
+            "quaternion": quat,
+            "diameter": diam,
+            "shape": shape,
+            "report": report,
+        }

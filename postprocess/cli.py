@@ -1,0 +1,139 @@
+"""Command line of the post-processing: ``gravelfoam post DIR [DIR2] [--reference TOML]``.
+
+:func:`main` takes the arguments after ``post``. Each run folder must hold ``particles.h5``;
+its metrics (``metrics.json``), figures (PNG) and ``report.md`` go to ``DIR/results/``
+(created). With two folders (e.g. the spheres run and the gravel run) each report also shows
+the other run's numbers. ``--reference`` names the paper's reference TOML (default
+``../shared/reference/seed_paper_results.toml`` relative to the repository; a missing file
+leaves the paper column empty). Returns 0 on success, 2 on a usage error.
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+from postprocess.metrics import PARTICLE_FILE, analyse_run
+from postprocess.report import (
+    DEFAULT_REFERENCE,
+    load_reference,
+    write_metrics_json,
+    write_report,
+)
+
+__all__ = ["main", "build_parser", "RESULTS_DIR"]
+
+RESULTS_DIR = "results"
+
+
+def build_parser():
+    """The argument parser of ``gravelfoam post``."""
+    p = argparse.ArgumentParser(
+        prog="gravelfoam post",
+        description="Metrics, figures and a report of slope-failure runs, from their files.",
+    )
+    p.add_argument(
+        "dirs",
+        nargs="+",
+        metavar="DIR",
+        type=Path,
+        help="run folder(s) holding particles.h5 (one or two)",
+    )
+    p.add_argument(
+        "--reference",
+        type=Path,
+        default=None,
+        help=f"reference TOML of the paper's numbers (default {DEFAULT_REFERENCE})",
+    )
+    p.add_argument(
+        "--gap",
+        type=float,
+        default=None,
+        help="contact gap of the clusters, m (default 0.1 x smallest diameter)",
+    )
+    p.add_argument("--no-figures", action="store_true", help="write metrics and report only")
+    return p
+
+
+def _check_dir(parser, d):
+    if not d.is_dir():
+        parser.error(f"{d} is not a folder")
+    if not (d / PARTICLE_FILE).is_file():
+        parser.error(f"{d} holds no {PARTICLE_FILE}")
+    out = d / RESULTS_DIR
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        parser.error(f"{out} exists and is not a plain folder")
+    return d
+
+
+def main(argv=None):
+    """Run the post-processing.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments after ``post`` (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(sys.argv[1:] if argv is None else list(argv))
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    if len(args.dirs) > 2:
+        parser.print_usage(sys.stderr)
+        print("gravelfoam post: give one or two run folders", file=sys.stderr)
+        return 2
+    if args.gap is not None and not args.gap > 0:
+        print("gravelfoam post: --gap must be positive", file=sys.stderr)
+        return 2
+    try:
+        dirs = [_check_dir(parser, d) for d in args.dirs]
+    except SystemExit as exc:
+        return int(exc.code or 2)
+    reference = load_reference(args.reference)
+    if args.reference is not None and not reference:
+        print(
+            f"gravelfoam post: warning: reference {args.reference} unreadable; "
+            "the paper column stays empty",
+            file=sys.stderr,
+        )
+    analyses = []
+    try:
+        for d in dirs:
+            print(f"post: analysing {d / PARTICLE_FILE}", flush=True)
+            analyses.append(analyse_run(d, gap=args.gap))
+        figures = []
+        for a in analyses:
+            out = a.folder / RESULTS_DIR
+            out.mkdir(exist_ok=True)
+            names = []
+            if not args.no_figures:
+                from postprocess.figures import comparison_figure, write_all_figures
+
+                paper_tan = reference.get("results", {}).get(a.metrics["kind"], {})
+                names = write_all_figures(a, out, paper_tan.get("tan_repose"))
+                if len(analyses) == 2:
+                    other = analyses[1] if a is analyses[0] else analyses[0]
+                    names.append(comparison_figure(a, other, out / "compare_surface.png"))
+            figures.append(names)
+        for k, a in enumerate(analyses):
+            out = a.folder / RESULTS_DIR
+            write_metrics_json(a, out, figures[k])
+            other = other_figs = None
+            if len(analyses) == 2:
+                other = analyses[1 - k]
+                other_figs = (other.folder / RESULTS_DIR, figures[1 - k])
+            write_report(a, out, reference, other, figures[k], other_figs)
+            print(f"post: wrote {out / 'metrics.json'} and {out / 'report.md'}", flush=True)
+    finally:
+        for a in analyses:
+            a.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,265 @@
+"""All metrics of one slope-failure run, computed from its particle file.
+
+:func:`analyse_run` opens ``DIR/particles.h5`` and returns a :class:`RunAnalysis`: a flat,
+JSON-ready ``metrics`` dict (SI units unless a key ends in ``_mm`` or ``_deg``), the time
+series (``series``) and the profiles the figures need. The initial state is the last frame at
+or before the gate removal (``walls[].remove_at`` in the scene; frame 0 without a gate), the
+final state the last frame. Definitions are in :mod:`postprocess.concentration`,
+:mod:`postprocess.surface` and :mod:`postprocess.sorting`.
+
+The initial concentration is the mean of the column profile over the bins more than one
+largest diameter away from the floor and from the block top (wall and surface layers left out).
+The time-mean dz/dx of each tracked group is taken over the frames from the gate removal to the
+time to rest (to the end of the run when it does not come to rest).
+"""
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from postprocess.clusters import default_gap
+from postprocess.concentration import SolidVolume
+from postprocess.geometry import ChannelGeometry, parse_scene_text
+from postprocess.runfile import RunFile
+from postprocess.sorting import (
+    class_volume_fractions,
+    exposed_bodies,
+    mean_diameters,
+    sorting_window,
+    tracking_groups,
+    travel_ratio,
+)
+from postprocess.surface import (
+    cluster_front,
+    fit_repose,
+    rest_threshold,
+    surface_profile,
+    time_to_rest,
+)
+
+__all__ = ["RunAnalysis", "analyse_run", "PARTICLE_FILE", "MAX_TIP_FRAMES"]
+
+PARTICLE_FILE = "particles.h5"
+MAX_TIP_FRAMES = (
+    40  # the cluster front is evaluated on at most this many frames (~1 s each at 1e5 spheres)
+)
+
+
+@dataclass
+class RunAnalysis:
+    """Metrics, series and profiles of one run (see the module docstring).
+
+    Attributes
+    ----------
+    folder : Path
+    metrics : dict
+    series : dict of str to ndarray
+    profiles : dict
+        ``initial_column``, ``sections`` (name to Profile), ``surface_initial``,
+        ``surface_final`` (SurfaceProfile), ``repose`` (ReposeFit).
+    geometry : ChannelGeometry
+    run : RunFile
+        Still open; :meth:`close` it when done.
+    """
+
+    folder: Path
+    metrics: dict
+    series: dict
+    profiles: dict
+    geometry: ChannelGeometry
+    run: RunFile = field(repr=False)
+
+    def close(self):
+        """Close the particle file."""
+        self.run.close()
+
+
+def _kind(run):
+    used = {run.shape_names[i] for i in np.unique(run.shape_index)}
+    single = all(run.shapes[n][1].size == 1 for n in used)
+    return "spheres" if single else "gravel", sorted(used)
+
+
+def analyse_run(folder, gap=None):
+    """Compute every metric of the run in ``folder``.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Run folder holding ``particles.h5``.
+    gap : float, optional
+        Contact gap of the clusters, m (default: 0.1 x the smallest diameter).
+
+    Returns
+    -------
+    RunAnalysis
+    """
+    folder = Path(folder)
+    run = RunFile(folder / PARTICLE_FILE)
+    try:
+        return _analyse(folder, run, gap)
+    except BaseException:
+        run.close()
+        raise
+
+
+def _analyse(folder, run, gap):
+    if run.n_frames == 0:
+        raise ValueError(f"{run.path}: the run file holds no frames")
+    scene = parse_scene_text(run.scene_text)
+    geo = ChannelGeometry.from_run(run, scene)
+    gvec = np.asarray(scene.get("gravity", [0.0, 0.0, -9.81]), dtype=np.float64).reshape(-1)
+    g_abs = float(np.linalg.norm(gvec)) or 9.81
+    gap = default_gap(run.diameter) if gap is None else float(gap)
+    vol = run.body_volume
+    d_max = float(np.max(geo.classes))
+    kind, used = _kind(run)
+
+    i0, i1 = run.frame_at_time(geo.gate_time), run.n_frames - 1
+    f0, f1 = run.frame(i0), run.frame(i1)
+    s0, s1 = run.member_spheres(f0), run.member_spheres(f1)
+    solid = SolidVolume(run, geo)
+
+    # ---------------------------------------------------------------- concentration
+    block_top = geo.floor_z + geo.block_height
+    z_top = min(float(geo.domain_upper[2]), block_top + 0.25 * geo.block_height)
+    col0 = solid.column_profile(f0, 0.5 * (geo.block_x0 + geo.block_x1), z_top)
+    c0 = col0.mean(geo.floor_z + d_max, block_top - d_max)
+
+    # ---------------------------------------------------------------- surface, repose, tip
+    surf0 = surface_profile(s0, geo)
+    surf1 = surface_profile(s1, geo)
+    fit = fit_repose(surf1, geo.floor_z)
+    front, members = cluster_front(s1, run.n_bodies, vol, gap)
+    farthest = float(np.max(s1.centres[:, 0] + s1.radii))
+
+    tip_frames = np.unique(np.linspace(i0, i1, min(MAX_TIP_FRAMES, i1 - i0 + 1)).astype(int))
+    tip = np.array(
+        [cluster_front(run.member_spheres(i), run.n_bodies, vol, gap)[0] for i in tip_frames]
+    )
+
+    cl = np.flatnonzero(members)
+    vel = run.series("velocity", cl)
+    ke = 0.5 * np.einsum("i,tij,tij->t", run.mass[cl], vel, vel)
+    classes_all = class_volume_fractions(run.diameter, geo.classes)
+    d_m_packed, d_g_packed = mean_diameters(classes_all, geo.classes)
+    v_rest, e_rest = rest_threshold(run.mass[cl], d_m_packed, g_abs)
+    t_rest = time_to_rest(run.time, ke, e_rest, geo.gate_time)
+
+    # ---------------------------------------------------------------- sections, moving layer
+    sec_x = solid.section_positions(front)
+    sections = {k: solid.column_profile(f1, x, z_top) for k, x in sec_x.items()}
+    phi_before, n_before = solid.moving_layer_porosity(f0, surf0.x_edges, surf0.z)
+    phi_after, n_after = solid.moving_layer_porosity(f1, surf1.x_edges, surf1.z)
+
+    # ---------------------------------------------------------------- sorting
+    wx, wy = sorting_window(geo)
+    spacing = 0.25 * float(np.min(run.diameter))
+    exp0, _ = exposed_bodies(s0, wx, wy, spacing)
+    exp1, _ = exposed_bodies(s1, wx, wy, spacing)
+    p0 = class_volume_fractions(run.diameter[exp0], geo.classes)
+    p1 = class_volume_fractions(run.diameter[exp1], geo.classes)
+    dm0, dg0 = mean_diameters(p0, geo.classes) if exp0.size else (np.nan, np.nan)
+    dm1, dg1 = mean_diameters(p1, geo.classes) if exp1.size else (np.nan, np.nan)
+
+    small, large, window = tracking_groups(geo, run.diameter, f0.position)
+    frames = slice(i0, i1 + 1)
+    ratio = {}
+    for name, grp in (("small", small), ("large", large)):
+        pos = run.series("position", grp.bodies, frames)
+        ratio[name] = travel_ratio(grp, f0.position, pos)
+    t_series = run.time[frames]
+    t_stop = geo.gate_time + (t_rest if np.isfinite(t_rest) else np.inf)
+    during = (t_series > geo.gate_time) & (t_series <= t_stop)
+
+    def tmean(a):
+        a = a[during]
+        return float(np.nanmean(a)) if np.any(np.isfinite(a)) else float("nan")
+
+    mm = 1000.0
+    metrics = {
+        "run_dir": str(folder),
+        "scene_name": geo.name,
+        "kind": kind,
+        "shapes": used,
+        "n_bodies": int(run.n_bodies),
+        "n_frames": int(run.n_frames),
+        "t_end": float(run.time[-1]),
+        "gate_time": float(geo.gate_time),
+        "initial_frame_time": float(f0.time),
+        "block": {
+            "x0": geo.block_x0,
+            "x1": geo.block_x1,
+            "width": geo.block_width,
+            "height": geo.block_height,
+            "scale_xyz": [float(v) for v in geo.scale],
+        },
+        "classes_mm": [float(v * mm) for v in geo.classes],
+        "initial_concentration": c0,
+        "initial_porosity": 1.0 - c0,
+        "initial_column_x": list(col0.x_range),
+        "initial_column_y": list(col0.y_range),
+        "tan_repose": fit.tan_phi,
+        "tan_repose_se": fit.tan_phi_se,
+        "repose_deg": fit.angle_deg,
+        "repose_fit_x_range": list(fit.x_range),
+        "repose_fit_z_range": list(fit.z_range),
+        "repose_fit_points": fit.n_points,
+        "runout_tip": front - geo.block_x0,
+        "runout_tip_x": front,
+        "runout_beyond_gate": front - geo.block_x1,
+        "farthest_particle_x": farthest,
+        "cluster_gap": gap,
+        "cluster_volume_fraction": float(vol[members].sum() / vol.sum()),
+        "time_to_rest": t_rest,
+        "rest_velocity": v_rest,
+        "rest_kinetic_energy": e_rest,
+        "final_cluster_kinetic_energy": float(ke[-1]),
+        "packed_dm_mm": d_m_packed * mm,
+        "packed_dg_mm": d_g_packed * mm,
+        "packed_fractions": [float(v) for v in classes_all],
+        "surface_window_x": list(wx),
+        "surface_window_y": list(wy),
+        "surface_dm_initial_mm": dm0 * mm,
+        "surface_dm_mm": dm1 * mm,
+        "surface_dg_initial_mm": dg0 * mm,
+        "surface_dg_mm": dg1 * mm,
+        "surface_fractions_initial": [float(v) for v in p0],
+        "surface_fractions": [float(v) for v in p1],
+        "surface_grains_initial": int(exp0.size),
+        "surface_grains": int(exp1.size),
+        "moving_layer_porosity_before": phi_before,
+        "moving_layer_porosity_after": phi_after,
+        "moving_layer_bins_before": n_before,
+        "moving_layer_bins_after": n_after,
+        "section_x": sec_x,
+        "section_mean_concentration": {
+            k: p.mean(geo.floor_z + d_max, np.inf) for k, p in sections.items()
+        },
+        "tracking_window": {k: list(v) for k, v in window.items()},
+        "dzdx_small_d_mm": small.diameter * mm,
+        "dzdx_large_d_mm": large.diameter * mm,
+        "dzdx_small_count": int(small.bodies.size),
+        "dzdx_large_count": int(large.bodies.size),
+        "dzdx_small_mean": tmean(ratio["small"]),
+        "dzdx_large_mean": tmean(ratio["large"]),
+    }
+    series = {
+        "time": t_series,
+        "dzdx_small": ratio["small"],
+        "dzdx_large": ratio["large"],
+        "tip_time": run.time[tip_frames],
+        "tip_x": tip,
+        "ke_time": run.time,
+        "cluster_kinetic_energy": ke,
+    }
+    profiles = {
+        "initial_column": col0,
+        "sections": sections,
+        "surface_initial": surf0,
+        "surface_final": surf1,
+        "repose": fit,
+        "initial_frame": i0,
+    }
+    return RunAnalysis(folder, metrics, series, profiles, geo, run)

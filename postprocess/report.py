@@ -1,0 +1,266 @@
+"""The run report: ``metrics.json`` and a Markdown page that sets every number beside the paper's.
+
+``metrics.json`` is the :class:`~postprocess.metrics.RunAnalysis` metrics plus its time series,
+NaN written as ``null``, written atomically. The Markdown report (``report.md``) has one table:
+metric, this run, the other run (when a pair of runs is given, e.g. spheres against gravel),
+and the paper's value from the reference TOML (``results.spheres`` or ``results.gravel`` by
+the run's kind, ``setup`` for the packing). The paper's block is 2 m; for a scaled scene the
+paper's lengths are also shown multiplied by the block's x scale (the paper's own 1 m block
+halves the runout: 2.5 m against 5.0 m, 2.1 m against 4.3 m). The reference file is optional:
+without it the paper column stays empty.
+"""
+
+import json
+import math
+import os
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "DEFAULT_REFERENCE",
+    "load_reference",
+    "write_metrics_json",
+    "write_report",
+    "jsonable",
+]
+
+DEFAULT_REFERENCE = (
+    Path(__file__).resolve().parents[1] / ".." / "shared" / "reference" / "seed_paper_results.toml"
+)
+
+
+def load_reference(path=None):
+    """Read the paper's reference numbers; {} when the file is missing or unreadable.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        Default: ``../shared/reference/seed_paper_results.toml`` relative to the repository.
+
+    Returns
+    -------
+    dict
+    """
+    path = Path(DEFAULT_REFERENCE if path is None else path)
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except (OSError, tomllib.TOMLDecodeError):
+        return {}
+
+
+def jsonable(value):
+    """Convert numpy values and NaN/inf (to None) recursively for strict JSON."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _write_text_atomic(path, text):
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def write_metrics_json(analysis, folder, figures=()):
+    """Write ``metrics.json`` (metrics, series, figure names) atomically into ``folder``.
+
+    Returns
+    -------
+    Path
+    """
+    data = dict(analysis.metrics)
+    data["figures"] = list(figures)
+    data["series"] = analysis.series
+    text = json.dumps(jsonable(data), indent=1, allow_nan=False)
+    return _write_text_atomic(Path(folder) / "metrics.json", text + "\n")
+
+
+def _fmt(v, digits=3):
+    if v is None:
+        return "-"
+    if isinstance(v, str):
+        return v
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    if not math.isfinite(v):
+        return "n/a"
+    return f"{v:.{digits}g}" if abs(v) < 1e4 else f"{v:.0f}"
+
+
+def _paper(ref, kind, key):
+    node = ref.get("results", {}).get(kind, {}) if kind in ("spheres", "gravel") else {}
+    return node.get(key)
+
+
+def _rows(m, ref):
+    """(label, value text, key, paper text) of the report table."""
+    kind = m["kind"]
+    setup = ref.get("setup", {})
+    sx = m["block"]["scale_xyz"][0]
+    c_paper = setup.get("initial_volume_concentration")
+    runout = _paper(ref, kind, "runout_tip")
+    runout_text = _fmt(runout)
+    if runout is not None and abs(sx - 1.0) > 1e-6:
+        runout_text += f" (x {sx:.3g} = {_fmt(runout * sx)})"
+    tan_text = f"{_fmt(m['tan_repose'])} +- {_fmt(m['tan_repose_se'], 2)}"
+    return [
+        (
+            "initial volume concentration",
+            _fmt(m["initial_concentration"]),
+            "initial_concentration",
+            _fmt(c_paper),
+        ),
+        (
+            "tan(phi), angle of repose",
+            tan_text,
+            "tan_repose",
+            _fmt(_paper(ref, kind, "tan_repose")),
+        ),
+        ("phi (deg)", _fmt(m["repose_deg"]), "repose_deg", _fmt(_paper(ref, kind, "repose_deg"))),
+        ("runout tip from the back face (m)", _fmt(m["runout_tip"]), "runout_tip", runout_text),
+        (
+            "time to rest after the gate (s)",
+            _fmt(m["time_to_rest"]),
+            "time_to_rest",
+            _fmt(_paper(ref, kind, "time_to_rest")),
+        ),
+        (
+            "d_m packed material (mm)",
+            _fmt(m["packed_dm_mm"]),
+            "packed_dm_mm",
+            _fmt(setup.get("mean_diameter_mm")),
+        ),
+        (
+            "d_m surface before (mm)",
+            _fmt(m["surface_dm_initial_mm"]),
+            "surface_dm_initial_mm",
+            _fmt(setup.get("mean_diameter_mm")),
+        ),
+        (
+            "d_m surface after (mm)",
+            _fmt(m["surface_dm_mm"]),
+            "surface_dm_mm",
+            _fmt(_paper(ref, kind, "surface_dm_mm")),
+        ),
+        (
+            "moving-layer porosity before",
+            _fmt(m["moving_layer_porosity_before"]),
+            "moving_layer_porosity_before",
+            _fmt(1.0 - c_paper) if c_paper else "-",
+        ),
+        (
+            "moving-layer porosity after",
+            _fmt(m["moving_layer_porosity_after"]),
+            "moving_layer_porosity_after",
+            "> before" if ref else "-",
+        ),
+        ("dz/dx small group, mean", _fmt(m["dzdx_small_mean"]), "dzdx_small_mean", "-"),
+        (
+            "dz/dx large group, mean",
+            _fmt(m["dzdx_large_mean"]),
+            "dzdx_large_mean",
+            "> small" if ref else "-",
+        ),
+    ]
+
+
+def write_report(analysis, folder, reference=None, other=None, figures=(), other_figures=None):
+    """Write ``report.md`` into ``folder``.
+
+    Parameters
+    ----------
+    analysis : RunAnalysis
+    folder : Path
+        The run's ``results`` folder.
+    reference : dict, optional
+        :func:`load_reference` output ({} or None: no paper column values).
+    other : RunAnalysis, optional
+        The other run of a pair.
+    figures : sequence of str
+        Figure file names in ``folder``.
+    other_figures : (Path, sequence of str), optional
+        The other run's results folder and figure names (linked from this report).
+
+    Returns
+    -------
+    Path
+    """
+    ref = reference or {}
+    folder = Path(folder)
+    m = analysis.metrics
+    om = other.metrics if other is not None else None
+    lines = [
+        f"# Slope-failure run: {m['scene_name'] or analysis.folder.name}",
+        "",
+        f"Run folder `{analysis.folder}`; {m['kind']} ({', '.join(m['shapes'])}), "
+        f"{m['n_bodies']} bodies, {m['n_frames']} frames to t = {_fmt(m['t_end'])} s, gate "
+        f"removed at {_fmt(m['gate_time'])} s. Block {_fmt(m['block']['x1'] - m['block']['x0'])}"
+        f" m x {_fmt(m['block']['width'])} m x {_fmt(m['block']['height'])} m (paper: 2 x 1 x 2 "
+        "m); the paper's windows are scaled with it.",
+        "",
+    ]
+    head = "| metric | this run |"
+    rule = "|---|---|"
+    if om is not None:
+        head += f" other run ({om['kind']}) |"
+        rule += "---|"
+    paper_name = "paper" if ref else "paper (no reference file)"
+    lines += [head + f" {paper_name} ({m['kind']}) |", rule + "---|"]
+    other_rows = {key: val for _, val, key, _ in _rows(om, ref)} if om is not None else {}
+    for label, val, key, paper in _rows(m, ref):
+        row = f"| {label} | {val} |"
+        if om is not None:
+            row += f" {other_rows[key]} |"
+        lines.append(row + f" {paper} |")
+    lines.append("")
+    if om is not None:
+        t = {m["kind"]: m["tan_repose"], om["kind"]: om["tan_repose"]}
+        if "spheres" in t and "gravel" in t and t["spheres"] and np.isfinite(t["spheres"] or 0):
+            paper_ratio = ref.get("results", {}).get("qualitative", {})
+            paper_ratio = paper_ratio.get("tan_ratio_gravel_to_sphere")
+            lines += [
+                f"tan(phi) gravel / spheres: {_fmt(t['gravel'] / t['spheres'])} "
+                f"(paper: {_fmt(paper_ratio)}).",
+                "",
+            ]
+    lines += [
+        "Definitions: surface profile = highest grain top in x-bins of one largest diameter "
+        "within the centre strip; tan(phi) fitted between 80 % and 20 % of the pile height; "
+        f"runout = front of the largest contact-connected cluster (gap {_fmt(m['cluster_gap'])} "
+        f"m; it holds {_fmt(100 * m['cluster_volume_fraction'])} % of the solid volume; the "
+        f"farthest grain is at x = {_fmt(m['farthest_particle_x'])} m); at rest when that "
+        f"cluster's kinetic energy stays below {_fmt(m['rest_kinetic_energy'])} J (rms speed "
+        f"{_fmt(m['rest_velocity'])} m/s); d_m = volume-weighted mean diameter of the grains "
+        "seen from above in the paper's 1-3 m window (scaled). See the postprocess module "
+        "docstrings.",
+        "",
+        "## Figures",
+        "",
+    ]
+    for name in figures:
+        lines += [f"![{name}]({name})", ""]
+    if other is not None and other_figures is not None:
+        other_folder, other_names = other_figures
+        rel = Path(os.path.relpath(Path(other_folder).resolve(), folder.resolve()))
+        for name in other_names:
+            lines += [f"![other run: {name}]({(rel / name).as_posix()})", ""]
+    return _write_text_atomic(folder / "report.md", "\n".join(lines))
