@@ -32,7 +32,7 @@ from coupling.checkpoint import (
     restore_simulation,
     save_checkpoint,
 )
-from coupling.config import scene_to_dict, write_resolved_scene
+from coupling.config import SceneError, scene_to_dict, write_resolved_scene
 from coupling.progress import Progress
 from coupling.run_folder import RunFolder, RunFolderError
 from coupling.scene_build import (
@@ -44,7 +44,7 @@ from coupling.scene_build import (
 )
 from coupling.toml_write import dumps_toml
 from dem.output import ParticleFileWriter, export_paraview, read_particle_file
-from dem.simulation import Simulation
+from dem.simulation import ParticleFault, Simulation
 from dem.state import build_bodies
 
 
@@ -110,6 +110,10 @@ QUIESCENT_EVERY = 10
 STEPS_PER_CHECK = 200
 
 
+class DomainLeft(ParticleFault):
+    """Bodies left the domain and the scene says to stop."""
+
+
 class DemRun:
     """A dry or quiescent-water DEM run of one scene.
 
@@ -133,6 +137,11 @@ class DemRun:
         self.resume = resume
         self.vtk = vtk
         self._signals = _StopSignals()
+        if scene.run.stop_on_leave == "remove":
+            raise SceneError(
+                f"{scene.source_path}: run.stop_on_leave = 'remove' is not implemented yet "
+                "(the particle file keeps a fixed set of bodies); use 'stop' or 'ignore'"
+            )
         self.material = contact_material(scene)
         self.walls = walls_of(scene)
         self.shapes = shape_set(scene)
@@ -245,6 +254,7 @@ class DemRun:
             fluid = self._fluid_model(sim)
             h5 = self.out / "particles.h5"
             t_wall = time.monotonic()
+            self.progress.restart(sim.time)
             with ParticleFileWriter(
                 h5,
                 diameter=sim._in_user_order(sim.bodies.diameter),
@@ -286,6 +296,22 @@ class DemRun:
         self.progress.message(f"resuming from {path.name} at t = {sim.time:.6g} s")
         return sim, int(meta["next_frame"])
 
+    def _check_domain(self, sim):
+        """Apply ``run.stop_on_leave`` to bodies that left the domain (checked per frame)."""
+        policy = self.scene.run.stop_on_leave
+        if policy == "ignore":
+            return
+        gone = sim.bodies_outside(margin=float(np.max(sim.bodies.diameter)))
+        if len(gone):
+            raise DomainLeft(
+                f"{len(gone)} bodies left the domain by t = {sim.time:.6g} s (first ids "
+                f"{gone[:10].tolist()}); the run stops as run.stop_on_leave = 'stop' says "
+                "(set 'ignore' to carry on; walls at the domain ends keep bodies in)",
+                int(gone[0]),
+                sim.n_steps,
+                sim.time,
+            )
+
     def _checkpoint(self, sim, next_frame, scene_text):
         save_checkpoint(sim, self.out, meta={"scene": scene_text, "next_frame": next_frame})
 
@@ -310,6 +336,7 @@ class DemRun:
                     self._signals.signum,
                 )
             self._append(writer, sim)
+            self._check_domain(sim)
             self.progress.update(
                 sim.time, f"({sim.bodies.n} bodies, {sim.neighbours.n_builds} list builds)"
             )

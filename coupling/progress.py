@@ -26,6 +26,11 @@ class Progress:
         self.wall0 = time.monotonic()
         self._last = -1e9
 
+    def restart(self, t_start):
+        """Start the ETA clock now, from simulated time ``t_start`` (after set-up)."""
+        self.t0 = t_start
+        self.wall0 = time.monotonic()
+
     def update(self, t, extra="", force=False):
         """Print a line if ``every`` seconds passed since the last one (or ``force``)."""
         now = time.monotonic()

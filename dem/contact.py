@@ -85,17 +85,18 @@ def contact_force(
     sx = hist[p, 0]
     sy = hist[p, 1]
     sz = hist[p, 2]
-    s_old = math.sqrt(sx * sx + sy * sy + sz * sz)
     sn = sx * nx + sy * ny + sz * nz
-    sx -= sn * nx
-    sy -= sn * ny
-    sz -= sn * nz
-    s_new = math.sqrt(sx * sx + sy * sy + sz * sz)
-    if s_new > 0.0:
-        scale = s_old / s_new
-        sx *= scale
-        sy *= scale
-        sz *= scale
+    if sn != 0.0:
+        s_old2 = sx * sx + sy * sy + sz * sz
+        sx -= sn * nx
+        sy -= sn * ny
+        sz -= sn * nz
+        s_new2 = s_old2 - sn * sn
+        if s_new2 > 0.0:
+            scale = math.sqrt(s_old2 / s_new2)
+            sx *= scale
+            sy *= scale
+            sz *= scale
     sx += tvx * dt
     sy += tvy * dt
     sz += tvz * dt
@@ -217,6 +218,7 @@ def pair_forces(
     """
     n_spheres = sph_radius.shape[0]
     mu = law[3]
+    rolling = law[5] > 0.0
     for i in prange(n_spheres):
         tid = get_thread_id()
         xi = sph_pos[i, 0]
@@ -269,8 +271,10 @@ def pair_forces(
             mj = body_mass[sph_body[j]]
             r_eff = ri * rj / rsum
             m_eff = mi * mj / (mi + mj)
-            # rolling inertia of two spheres about their contact points: 7/5 m r^2 each
-            i_roll = 1.0 / (1.0 / (1.4 * mi * ri * ri) + 1.0 / (1.4 * mj * rj * rj))
+            i_roll = 0.0
+            if rolling:
+                # rolling inertia of two spheres about their contact points: 7/5 m r^2 each
+                i_roll = 1.0 / (1.0 / (1.4 * mi * ri * ri) + 1.0 / (1.4 * mj * rj * rj))
             fx, fy, fz, mx, my, mz = contact_force(
                 delta,
                 nx,

@@ -90,9 +90,9 @@ def _axis_rotation(q0, q1, q2, q3, l0, l1, l2, i0, i1, i2, axis, tau):
         q0, q1, q2, q3 = multiply(q0, q1, q2, q3, c, 0.0, s, 0.0)
     else:
         q0, q1, q2, q3 = multiply(q0, q1, q2, q3, c, 0.0, 0.0, s)
-    # L_b turns about e_axis by -th
-    ct = math.cos(th)
-    st = math.sin(th)
+    # L_b turns about e_axis by -th (cos th and sin th from the half angle)
+    ct = 1.0 - 2.0 * s * s
+    st = 2.0 * s * c
     if axis == 0:
         l1, l2 = ct * l1 + st * l2, -st * l1 + ct * l2
     elif axis == 1:
@@ -135,6 +135,18 @@ def drift(dt, pos, vel, quat, omega_b, inertia, period_y, y_lower):
         l1 = i1 * omega_b[b, 1]
         l2 = i2 * omega_b[b, 2]
         if l0 == 0.0 and l1 == 0.0 and l2 == 0.0:
+            continue
+        if i0 == i1 and i1 == i2:
+            # isotropic body (a sphere): omega_b is constant, one exact rotation
+            w = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2) / i0
+            half = 0.5 * w * dt
+            sh = math.sin(half) / (w * i0)
+            q0, q1, q2, q3 = multiply(q0, q1, q2, q3, math.cos(half), l0 * sh, l1 * sh, l2 * sh)
+            norm = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+            quat[b, 0] = q0 / norm
+            quat[b, 1] = q1 / norm
+            quat[b, 2] = q2 / norm
+            quat[b, 3] = q3 / norm
             continue
         q0, q1, q2, q3, l0, l1, l2 = _axis_rotation(q0, q1, q2, q3, l0, l1, l2, i0, i1, i2, 0, h)
         q0, q1, q2, q3, l0, l1, l2 = _axis_rotation(q0, q1, q2, q3, l0, l1, l2, i0, i1, i2, 1, h)

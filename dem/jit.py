@@ -38,7 +38,12 @@ def _cache_dir():
 
 numba.config.CACHE_DIR = _cache_dir()
 
-_COMMON = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
+_COMMON = {
+    "cache": True,
+    "nogil": True,
+    "error_model": "numpy",
+    "boundscheck": False,
+}
 
 kernel = njit(**_COMMON)
 parallel_kernel = njit(parallel=True, **_COMMON)

@@ -3,17 +3,17 @@
 Each *set* holds the whole size distribution: the number of bodies of class k is
 proportional to ``f_k / d_k^3`` (``f_k`` = volume fraction), with equal numbers of every
 shape in every class, scaled so the rarest class has one body per shape. Sets are dropped
-one after the other: the bodies of a set are put on a jittered lattice (no overlaps) in a
-slab just above the current top of the pile, in random order and random orientations, and
-fall under gravity until the set has landed (its kinetic energy per unit mass falls below a
-threshold). When every set is in, the pile settles until its kinetic energy per unit mass is
-below ``settle_kinetic_energy`` (J/kg), bodies whose centres lie above the fill height are
-removed, and it settles again.
+one after the other: the bodies of a set are placed at random, without overlaps of their
+bounding spheres (random sequential addition), in a slab just above the current top of the
+pile, with random orientations, and fall under gravity until the set has landed (kinetic
+energy per unit mass below 1 % of g times the fall height). When every set is in, the pile
+settles until its kinetic energy per unit mass is below ``settle_kinetic_energy`` (J/kg),
+bodies whose centres lie above the fill height are removed, and it settles again.
 
-The number of sets is ``ceil(V_fill * phi_guess / V_set)`` unless given. When a set is
-smaller than one lattice layer of the region, several consecutive sets are dropped together
-(set k below set k + 1 in the lattice, so the set-by-set order of the paper is kept); this
-only saves the idle fall time of tiny drops.
+The number of sets is ``ceil(V_fill * phi_guess / V_set)`` unless given. When a set's slab
+would be thinner than two of its largest bodies, several consecutive sets are dropped
+together (set k in a slab below set k + 1, so the set-by-set order of the paper is kept);
+this only saves the idle fall time of tiny drops.
 """
 
 import dataclasses
@@ -160,31 +160,65 @@ class RainPacker:
         area = (hi[0] - lo[0]) * (hi[1] - lo[1])
         return max(1, math.ceil(area * self.p.fill_height * self.p.solid_fraction_guess / v_set))
 
-    def _layer_counts(self, spacing):
-        """Lattice sites per layer along x and y for a spacing (m)."""
-        lo, hi = np.asarray(self.p.region_lower, float), np.asarray(self.p.region_upper, float)
-        nx = max(1, int((hi[0] - lo[0] - spacing) // spacing) + 1)
-        if self.periodic_y:
-            ny = max(1, int((hi[1] - lo[1]) // spacing))
-        else:
-            ny = max(1, int((hi[1] - lo[1] - spacing) // spacing) + 1)
-        return nx, ny
+    def _rain_positions(self, bound_d, z0):
+        """Random non-overlapping positions of bounding spheres in a slab above ``z0``.
 
-    def _lattice(self, n, spacing, z0):
-        """n jittered lattice sites above z0 inside the region's x-y bounds, shape (n, 3)."""
-        lo = np.asarray(self.p.region_lower, float)
-        margin = 0.5 * spacing
-        nx, ny = self._layer_counts(spacing)
-        nz = math.ceil(n / (nx * ny))
-        gx = lo[0] + margin + spacing * np.arange(nx)
-        y0 = lo[1] + (0.0 if self.periodic_y else margin)
-        gy = y0 + spacing * np.arange(ny)
-        gz = z0 + margin + spacing * np.arange(nz)
-        sites = np.array(np.meshgrid(gx, gy, gz, indexing="ij")).reshape(3, -1).T
-        # whole layers from the bottom; the sites of a partly filled layer are random
-        sites = sites[np.lexsort((self.rng.random(len(sites)), sites[:, 2]))][:n]
-        jitter = self.rng.uniform(-0.05, 0.05, sites.shape) * spacing
-        return sites + jitter
+        Random sequential addition, largest first, in the region's x-y bounds (periodic in y
+        when the scene is): each body tries random spots in the current slab and the slab
+        grows by a tenth of the largest bounding diameter when one does not fit.
+
+        Parameters
+        ----------
+        bound_d : ndarray, shape (n,)
+            Bounding-sphere diameters, m.
+        z0 : float
+            Bottom of the slab, m.
+
+        Returns
+        -------
+        ndarray, shape (n, 3)
+        """
+        lo, hi = np.asarray(self.p.region_lower, float), np.asarray(self.p.region_upper, float)
+        width_y = hi[1] - lo[1]
+        d_max = float(bound_d.max())
+        area = (hi[0] - lo[0]) * width_y
+        # a slab holding the set at a bounding-sphere fraction of 0.25 to start with
+        height = max(d_max, float(np.sum(np.pi / 6.0 * bound_d**3)) / (0.25 * area))
+        out = np.zeros((len(bound_d), 3))
+        placed_r = np.zeros(len(bound_d))
+        n_placed = 0
+        for idx in np.argsort(-bound_d, kind="stable"):
+            r = 0.5 * bound_d[idx]
+            for _attempt in range(100000):
+                cand = np.array(
+                    [
+                        self.rng.uniform(lo[0] + r, hi[0] - r),
+                        self.rng.uniform(lo[1], hi[1])
+                        if self.periodic_y
+                        else self.rng.uniform(lo[1] + r, hi[1] - r),
+                        self.rng.uniform(z0 + r, z0 + max(height - r, r)),
+                    ]
+                )
+                if n_placed:
+                    dxyz = out[:n_placed] - cand
+                    if self.periodic_y:
+                        dxyz[:, 1] -= width_y * np.rint(dxyz[:, 1] / width_y)
+                    gap2 = np.einsum("ij,ij->i", dxyz, dxyz)
+                    if np.any(gap2 < (placed_r[:n_placed] + r) ** 2):
+                        if _attempt % 200 == 199:
+                            height += 0.1 * d_max
+                        continue
+                out[n_placed] = cand
+                placed_r[n_placed] = r
+                n_placed += 1
+                break
+            else:  # pragma: no cover - the slab always grows
+                raise RuntimeError("rain packing could not place a body")
+        # the loop filled ``out`` in size order: put the rows back in body order
+        order = np.argsort(-bound_d, kind="stable")
+        result = np.empty_like(out)
+        result[order] = out
+        return result
 
     # ------------------------------------------------------------------ running
     def _simulation(self, pos, vel, quat, omega, diam, shape):
@@ -241,30 +275,40 @@ class RainPacker:
         settle_times = []
         g = float(np.linalg.norm(self.gravity))
         sets = [self.set_bodies() for _ in range(n_sets)]
-        spacing = 1.05 * max(
-            self._bounding_diameter(s, d)
-            for d_set, s_set in sets
-            for s, d in zip(s_set, d_set, strict=True)
-        )
-        per_drop = max(1, int(np.prod(self._layer_counts(spacing))) // max(len(sets[0][0]), 1))
+        bound = [
+            np.array([self._bounding_diameter(k, d) for k, d in zip(s_, d_, strict=True)])
+            for d_, s_ in sets
+        ]
+        lo, hi = np.asarray(self.p.region_lower, float), np.asarray(self.p.region_upper, float)
+        area = (hi[0] - lo[0]) * (hi[1] - lo[1])
+        # sets whose slab would be thinner than two largest bodies fall together
+        slab = float(np.sum(np.pi / 6.0 * bound[0] ** 3)) / (0.25 * area)
+        per_drop = max(1, math.ceil(2.0 * float(bound[0].max()) / max(slab, 1e-12)))
         done = 0
         while done < n_sets:
-            group = sets[done : done + per_drop]
-            d_set = np.concatenate([g[0] for g in group])
-            s_set = np.concatenate([g[1] for g in group])
+            group = range(done, min(done + per_drop, n_sets))
+            d_set = np.concatenate([sets[i][0] for i in group])
+            s_set = np.concatenate([sets[i][1] for i in group])
             top = z_floor if len(pos) == 0 else float(np.max(pos[:, 2] + 0.5 * diam.max()))
-            sites = self._lattice(len(d_set), spacing, top)
+            # set by set: each set of the group gets its own slab, one above the other
+            sites = []
+            z0 = top
+            for i in group:
+                p_i = self._rain_positions(bound[i], z0)
+                sites.append(p_i)
+                z0 = float(np.max(p_i[:, 2] + 0.5 * bound[i].max()))
+            sites = np.vstack(sites)
             pos = np.vstack([pos, sites])
             quat = np.vstack([quat, random_unit_quaternions(len(d_set), self.rng)])
             diam = np.concatenate([diam, d_set])
             shape = np.concatenate([shape, s_set])
             sim = self._simulation(pos, None, quat, None, diam, shape)
-            fall = float(np.max(sites[:, 2]) - top) + spacing
+            fall = float(np.max(sites[:, 2]) - top) + float(bound[group[0]].max())
             t_fall = math.sqrt(2.0 * fall / max(g, 1e-9))
             t0 = sim.time
-            self._settle(
-                sim, 10.0 * self.p.settle_kinetic_energy, self.p.max_settle_time, min_time=t_fall
-            )
+            # a drop has landed when its kinetic energy per mass is below 1 % of g * fall
+            landed = max(10.0 * self.p.settle_kinetic_energy, 0.01 * g * fall)
+            self._settle(sim, landed, self.p.max_settle_time, min_time=t_fall)
             settle_times.append(sim.time - t0)
             snap = sim.snapshot()
             pos, quat = snap["position"], snap["quaternion"]

@@ -130,7 +130,9 @@ class Simulation:
         numba.set_num_threads(self.n_threads)
         try:
             self._place()
-            self.neighbours.build(self.sph_pos, spheres.radius, spheres.body)
+            if self.sort_every > 0:
+                self._spatial_sort()  # memory order = space order from the first step
+            self.neighbours.build(self.sph_pos, self.spheres.radius, self.spheres.body)
             self._compute_forces()
         finally:
             numba.set_num_threads(previous)
@@ -367,6 +369,18 @@ class Simulation:
             self.beta[:] = np.asarray(beta)[ids]
         if fluid_velocity is not None:
             self.fluid_vel[:] = np.asarray(fluid_velocity)[ids]
+
+    def bodies_outside(self, margin=0.0):
+        """User ids of bodies whose centre is outside the domain (non-periodic axes), by more
+        than ``margin`` (m)."""
+        p = self.bodies.position
+        out = np.any((p < self.lower - margin) | (p > self.upper + margin), axis=1)
+        if self.period_y > 0.0:
+            out = np.any(
+                np.delete((p < self.lower - margin) | (p > self.upper + margin), 1, axis=1),
+                axis=1,
+            )
+        return np.sort(self.bodies.body_id[out])
 
     def kinetic_energy(self):
         """Translational plus rotational kinetic energy of all bodies, J."""

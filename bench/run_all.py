@@ -1,0 +1,45 @@
+"""`make bench`: every benchmark that exists so far, one after the other.
+
+* clump-template accuracy against the number of member spheres (docs/bench/templates.md);
+* DEM speed against LIGGGHTS 3.8 (bench/bench_dem.py, docs/bench/dem_vs_liggghts.md).
+
+The speed-against-error study of the slope scenes (stiffness, time step, clump resolution,
+fluid model, coupling interval) is not written yet.
+"""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bench_dem  # noqa: E402
+
+from dem.shapes import template_table  # noqa: E402
+
+DOCS = Path(__file__).resolve().parent.parent / "docs" / "bench"
+
+
+def templates():
+    """Write the template table (k = 3, 5, 8, 12) and print it."""
+    rows = template_table((3, 5, 8, 12))
+    keys = list(rows[0])
+    DOCS.mkdir(parents=True, exist_ok=True)
+    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    for r in rows:
+        lines.append(
+            "| "
+            + " | ".join(f"{r[k]:.4g}" if isinstance(r[k], float) else str(r[k]) for k in keys)
+            + " |"
+        )
+    (DOCS / "templates.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main():
+    """Run all benchmarks."""
+    templates()
+    return bench_dem.main([])
+
+
+if __name__ == "__main__":
+    sys.exit(main())
