@@ -14,13 +14,11 @@ import math
 
 import numba
 import numpy as np
-from numba import prange
 
-from dem.contact import pair_elastic_energy, pair_forces
-from dem.integrator import drift, gather_body_loads, kick, place_spheres, zero_buffers
-from dem.jit import parallel_kernel
+from dem.contact import pair_chunks, pair_elastic_energy, pair_forces
+from dem.integrator import advance, gather_and_kick, place_spheres
 from dem.neighbours import VerletList
-from dem.walls import wall_elastic_energy, wall_forces, wall_table
+from dem.walls import wall_candidates, wall_elastic_energy, wall_forces, wall_table
 
 
 class ParticleFault(RuntimeError):
@@ -31,15 +29,6 @@ class ParticleFault(RuntimeError):
         self.body_id = body_id
         self.step = step
         self.time = time
-
-
-@parallel_kernel
-def _max_speed_sq(vel):
-    out = np.empty(vel.shape[0])
-    for b in prange(vel.shape[0]):
-        v2 = vel[b, 0] ** 2 + vel[b, 1] ** 2 + vel[b, 2] ** 2
-        out[b] = v2 if v2 == v2 else np.inf  # NaN -> inf
-    return out
 
 
 class Simulation:
@@ -66,7 +55,7 @@ class Simulation:
     max_speed : float
         A body faster than this (m/s), or with a non-finite velocity, raises ParticleFault.
     n_threads : int, optional
-        Numba threads for the kernels. Default: 1 below 4000 spheres (thread launches cost
+        Numba threads for the kernels. Default: 1 below 20,000 spheres (thread launches cost
         more than they save there), else all of Numba's threads.
     """
 
@@ -109,11 +98,18 @@ class Simulation:
         )
         n_b, n_s = bodies.n, spheres.n
         if n_threads is None:
-            n_threads = 1 if n_s < 4000 else numba.config.NUMBA_NUM_THREADS
+            n_threads = 1 if n_s < 20000 else numba.config.NUMBA_NUM_THREADS
         self.n_threads = max(1, min(int(n_threads), numba.config.NUMBA_NUM_THREADS))
-        n_threads = self.n_threads
-        self.force_buf = np.zeros((n_threads, n_s, 3))
-        self.torque_buf = np.zeros((n_threads, n_s, 3))
+        # sphere load accumulators (zero between steps) and the per-chunk spill slots of
+        # the pair loop (dem.contact.pair_forces); one chunk per thread
+        self.sph_force = np.zeros((n_s, 3))
+        self.sph_torque = np.zeros((n_s, 3))
+        n_spill = self.n_threads if self.n_threads > 1 else 0
+        self.spill_force = np.zeros((self.n_threads, n_s if n_spill else 0, 3))
+        self.spill_torque = np.zeros_like(self.spill_force)
+        self.spill_top = np.full(self.n_threads, -1, dtype=np.int64)
+        self.speed_sq = np.zeros(n_b)
+        self._derived_key = None
         self.wall_hist = np.zeros((n_s, len(self.walls), h_width))
         self.sph_pos = np.zeros((n_s, 3))
         self.sph_vel = np.zeros((n_s, 3))
@@ -133,6 +129,7 @@ class Simulation:
             if self.sort_every > 0:
                 self._spatial_sort()  # memory order = space order from the first step
             self.neighbours.build(self.sph_pos, self.spheres.radius, self.spheres.body)
+            self._refresh_derived()
             self._compute_forces()
         finally:
             numba.set_num_threads(previous)
@@ -148,44 +145,23 @@ class Simulation:
             numba.set_num_threads(previous)
 
     def _step(self, n):
-        b = self.bodies
+        b, s = self.bodies, self.spheres
         half = 0.5 * self.dt
+        nl = self.neighbours
         for _ in range(n):
-            kick(
+            self._refresh_derived()
+            if nl.ref_pos is None or nl.ref_pos.shape != self.sph_pos.shape:
+                ref = self.sph_pos.copy()  # not built yet: rebuild below in any case
+                nl.ref_pos = None
+            else:
+                ref = nl.ref_pos
+            d2 = advance(
                 half,
-                b.velocity,
-                b.omega_body,
-                b.quaternion,
-                self.force,
-                self.torque,
-                b.mass,
-                b.inertia,
-                self.gravity,
-                self.beta,
-                self.fluid_vel,
-            )
-            drift(
                 self.dt,
                 b.position,
                 b.velocity,
                 b.quaternion,
                 b.omega_body,
-                b.inertia,
-                self.period_y,
-                self.lower[1],
-            )
-            self.n_steps += 1
-            self.time = self.n_steps * self.dt
-            self._update_walls()
-            self._place()
-            if self.neighbours.needs_rebuild(self.sph_pos):
-                self._rebuild()
-            self._compute_forces()
-            kick(
-                half,
-                b.velocity,
-                b.omega_body,
-                b.quaternion,
                 self.force,
                 self.torque,
                 b.mass,
@@ -193,7 +169,23 @@ class Simulation:
                 self.gravity,
                 self.beta,
                 self.fluid_vel,
+                self.period_y,
+                self.lower[1],
+                s.first,
+                s.offset,
+                self.sph_pos,
+                self.sph_vel,
+                self.sph_omega,
+                ref,
+                self.n_threads,
             )
+            self.n_steps += 1
+            self.time = self.n_steps * self.dt
+            self._update_walls()
+            if nl.ref_pos is None or d2 > (0.5 * nl.skin) ** 2:
+                self._rebuild()
+                self._refresh_derived()
+            self._compute_forces(half)
             self._check_state()
 
     def run_until(self, t_end):
@@ -221,9 +213,26 @@ class Simulation:
             self.sph_omega,
         )
 
-    def _compute_forces(self):
+    def _refresh_derived(self):
+        """Recompute what follows from the list, the bodies and the walls when they changed
+        (after a rebuild, a spatial sort or a checkpoint restore): per-sphere masses, the
+        work ranges of the pair loop and the spheres near each wall."""
+        b, s, nl = self.bodies, self.spheres, self.neighbours
+        key = (nl.row_start, nl.ref_pos, s.body, b.mass, self.wall_table)
+        old = self._derived_key
+        if old is not None and all(x is y for x, y in zip(key, old, strict=True)):
+            return
+        self._derived_key = key
+        self.sph_mass = np.ascontiguousarray(b.mass[s.body])
+        self.chunks = pair_chunks(nl.row_start, self.n_threads)
+        if self.walls and nl.ref_pos is not None:
+            self.wall_spheres, self.wall_near = wall_candidates(
+                self.wall_table, nl.ref_pos, s.radius, nl.skin, self.wall_hist
+            )
+
+    def _compute_forces(self, half_dt=0.0):
+        """Contact loads on the bodies, then a kick by ``half_dt`` (0: loads only)."""
         b, s = self.bodies, self.spheres
-        zero_buffers(self.force_buf, self.torque_buf)
         nl = self.neighbours
         pair_forces(
             nl.row_start,
@@ -233,39 +242,57 @@ class Simulation:
             self.sph_vel,
             self.sph_omega,
             s.radius,
-            s.body,
-            b.mass,
+            self.sph_mass,
             self.law,
             self.dt,
             self.period_y,
-            self.force_buf,
-            self.torque_buf,
+            self.chunks,
+            self.sph_force,
+            self.sph_torque,
+            self.spill_force,
+            self.spill_torque,
+            self.spill_top,
         )
         if self.walls:
             wall_forces(
                 self.wall_table,
                 self.wall_hist,
+                self.wall_spheres,
+                self.wall_near,
                 self.sph_pos,
                 self.sph_vel,
                 self.sph_omega,
                 s.radius,
-                s.body,
-                b.mass,
+                self.sph_mass,
                 self.law,
                 self.dt,
-                self.force_buf,
-                self.torque_buf,
+                self.sph_force,
+                self.sph_torque,
             )
-        gather_body_loads(
+        gather_and_kick(
+            half_dt,
             s.first,
             self.sph_pos,
-            b.position,
-            self.force_buf,
-            self.torque_buf,
+            self.sph_force,
+            self.sph_torque,
+            self.spill_force,
+            self.spill_torque,
+            self.chunks[1:],
+            self.spill_top,
             self.ext_force,
             self.ext_torque,
             self.force,
             self.torque,
+            b.position,
+            b.velocity,
+            b.quaternion,
+            b.omega_body,
+            b.mass,
+            b.inertia,
+            self.gravity,
+            self.beta,
+            self.fluid_vel,
+            self.speed_sq,
         )
 
     def _rebuild(self):
@@ -309,7 +336,7 @@ class Simulation:
         return new_index
 
     def _check_state(self):
-        v2 = _max_speed_sq(self.bodies.velocity)
+        v2 = self.speed_sq
         k = int(np.argmax(v2))
         if not v2[k] <= self.max_speed**2:
             bid = int(self.bodies.body_id[k])
