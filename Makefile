@@ -11,7 +11,7 @@ SCENES ?= scenes/quick_spheres.toml scenes/quick_gravel.toml
 OUT ?= out
 PYTEST_ARGS ?=
 
-.PHONY: setup venv openfoam case test bench bench-dem lint format clean
+.PHONY: setup venv openfoam liggghts case test bench bench-dem lint format clean
 
 setup: venv openfoam
 
@@ -27,16 +27,22 @@ venv: $(VENV_STAMP)
 openfoam: venv
 	$(PY) -m coupling.foam_setup
 
+# LIGGGHTS 3.8 (Debian package), the DEM peer of the speed benchmark only.
+liggghts:
+	@command -v liggghts >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq liggghts; \
+	  else echo "LIGGGHTS is missing: run 'sudo apt-get install -y liggghts'" >&2; exit 1; fi; }
+
 case: setup
 	$(VENV)/bin/gravelfoam case $(SCENES) --out $(OUT)
 
 test: setup
 	$(PY) -m pytest $(PYTEST_ARGS)
 
-bench: setup
+bench: setup liggghts
 	$(PY) bench/run_all.py
 
-bench-dem: venv
+bench-dem: venv liggghts
 	$(PY) bench/bench_dem.py
 
 lint: venv

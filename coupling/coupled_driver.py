@@ -66,7 +66,7 @@ from coupling.foam_case import (
     SlopeCase,
     generate_case,
 )
-from coupling.foam_io import read_n_cells
+from coupling.foam_io import read_n_cells, write_internal_field
 from coupling.foam_runner import LongRunningSolver
 from coupling.progress import Progress
 from coupling.run_folder import RunFolder
@@ -283,6 +283,7 @@ class CoupledRun:
             cmap = vf.build_for(sim)
             eps0 = vf.fluid_fraction(cmap, body_volumes(sim.bodies.diameter)).eps
             self.check(sim, eps0)
+            self._write_initial_solid_fraction(case_dir, vf, cmap, sim)
             h5 = self._loop(sim, vf, case_dir)
             if self.vtk:
                 export_paraview(read_particle_file(h5), self.out / "vtk")
@@ -296,6 +297,18 @@ class CoupledRun:
                 n_steps=sim.n_steps,
             )
         return h5
+
+    @staticmethod
+    def _write_initial_solid_fraction(case_dir, vf, cmap, sim):
+        """Write the bodies' alphaSolid at t = 0 into the start folder ``0/alphaSolid``.
+
+        The solver reads it at start-up as its initial (old-time) eps; without it eps starts
+        at 1 and the first fluid step sees the whole bed appear at once: a continuity source
+        ``-(1 - eps) / dt`` that drives a checkerboard pressure of MPa in a packed bed.
+        """
+        volume = body_volumes(sim.bodies.diameter)
+        floor = apply_eps_floor(vf.alpha_solid(cmap, volume), vf.grid, vf.eps_min)
+        write_internal_field(Path(case_dir) / "0" / "alphaSolid", floor.alpha_solid)
 
     def _loop(self, sim, vf, case_dir):
         s = self.scene
@@ -389,6 +402,7 @@ class CoupledRun:
             sim.step(1)
             v_sum[sim.bodies.body_id] += sim.bodies.velocity
         rec["dem_s"] = clock() - t
+        self.dem._check_domain(sim)  # run.stop_on_leave: the fluid mesh ends at the domain
 
         t = clock()
         ids = sim.bodies.body_id

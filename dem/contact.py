@@ -20,7 +20,7 @@ of a damped impact, where the dashpot would otherwise be tensile.
 import math
 
 import numpy as np
-from numba import get_thread_id, prange
+from numba import prange
 
 from dem.jit import kernel, parallel_kernel
 
@@ -171,24 +171,124 @@ def contact_force(
     )
 
 
+@kernel
+def sliding_contact(delta, nx, ny, nz, vx, vy, vz, r_eff, m_eff, mu, law, dt, sx, sy, sz):
+    """Force on body i of one contact without rolling resistance (``law[5] = 0``).
+
+    The same law as :func:`contact_force` with its rolling branch left out, for the hot
+    loops of scenes without rolling resistance; arguments as there, except that the
+    tangential spring comes in and goes out as scalars.
+
+    Parameters
+    ----------
+    sx, sy, sz : float
+        Tangential spring displacement before the step, m (world frame).
+
+    Returns
+    -------
+    tuple of float
+        (fx, fy, fz, sx, sy, sz): force on i (N) and the updated spring (m).
+    """
+    e_star = law[0]
+    s0 = law[1]
+    sqrt_rd = math.sqrt(r_eff * delta)
+    s_n = 2.0 * e_star * sqrt_rd
+    c_n = 2.0 * law[2] * math.sqrt(m_eff * s_n)
+    k_t = s0 * s_n
+    c_t = c_n * math.sqrt(s0)
+
+    vn = vx * nx + vy * ny + vz * nz
+    fn = 4.0 / 3.0 * e_star * sqrt_rd * delta - c_n * vn
+    if fn < 0.0:
+        fn = 0.0  # no tensile force without cohesion
+    tvx = vx - vn * nx
+    tvy = vy - vn * ny
+    tvz = vz - vn * nz
+    sn = sx * nx + sy * ny + sz * nz
+    if sn != 0.0:
+        s_old2 = sx * sx + sy * sy + sz * sz
+        sx -= sn * nx
+        sy -= sn * ny
+        sz -= sn * nz
+        s_new2 = s_old2 - sn * sn
+        if s_new2 > 0.0:
+            scale = math.sqrt(s_old2 / s_new2)
+            sx *= scale
+            sy *= scale
+            sz *= scale
+    sx += tvx * dt
+    sy += tvy * dt
+    sz += tvz * dt
+    ftx = k_t * sx + c_t * tvx
+    fty = k_t * sy + c_t * tvy
+    ftz = k_t * sz + c_t * tvz
+    ft2 = ftx * ftx + fty * fty + ftz * ftz
+    ft_max = mu * fn
+    if ft2 > ft_max * ft_max:
+        # gross sliding (the square test saves a root while sticking)
+        sl = math.sqrt(sx * sx + sy * sy + sz * sz)
+        if sl > 0.0:
+            f = ft_max / sl
+            ftx = f * sx
+            fty = f * sy
+            ftz = f * sz
+        else:
+            f = ft_max / math.sqrt(ft2)
+            ftx *= f
+            fty *= f
+            ftz *= f
+        inv_k = 1.0 / k_t
+        sx = ftx * inv_k
+        sy = fty * inv_k
+        sz = ftz * inv_k
+    return -fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz, sx, sy, sz
+
+
+def pair_chunks(row_start, n_chunks):
+    """Split the spheres into contiguous ranges of about equal work for :func:`pair_forces`.
+
+    Parameters
+    ----------
+    row_start : ndarray, shape (S + 1,), int64
+        CSR row offsets of the half list.
+    n_chunks : int
+        Number of ranges (one per thread).
+
+    Returns
+    -------
+    ndarray, shape (n_chunks + 1,), int64
+        Range boundaries: chunk c is spheres ``chunks[c]:chunks[c + 1]``. The work of a sphere
+        is taken as its listed pairs plus one.
+    """
+    n = row_start.shape[0] - 1
+    work = row_start + np.arange(n + 1)
+    chunks = np.searchsorted(work, np.linspace(0.0, float(work[-1]), n_chunks + 1))
+    chunks = chunks.astype(np.int64)
+    chunks[0] = 0
+    chunks[-1] = n
+    return np.maximum.accumulate(chunks)
+
+
 @parallel_kernel
 def pair_forces(
     row_start,
     neighbours,
     hist,
-    sph_pos,
-    sph_vel,
-    sph_omega,
-    sph_radius,
-    sph_body,
-    body_mass,
+    sph_state,
     law,
     dt,
     period_y,
-    force_buf,
-    torque_buf,
+    chunks,
+    loads,
+    spill_loads,
+    spill_top,
 ):
-    """Forces of all sphere-sphere contacts, accumulated per thread without races.
+    """Forces of all sphere-sphere contacts, one thread per contiguous range of spheres.
+
+    Chunk c (spheres ``chunks[c]:chunks[c + 1]``) adds the loads of its spheres and of its
+    partners j inside the range straight into ``loads``; a partner beyond the range (j > i
+    always: half list) goes to the chunk's own ``spill_loads[c]`` slot instead, so no two
+    chunks write the same memory and the sums do not depend on the thread schedule.
 
     Parameters
     ----------
@@ -198,125 +298,166 @@ def pair_forces(
         Neighbour j of each pair, ascending within a row.
     hist : ndarray, shape (P, 3) or (P, 6)
         Contact history, updated in place (zeroed when a pair is apart).
-    sph_pos, sph_vel, sph_omega : ndarray, shape (S, 3)
-        Sphere centre position (m), velocity (m/s) and angular velocity (rad/s), world frame.
-    sph_radius : ndarray, shape (S,)
-        Radii, m.
-    sph_body : ndarray, shape (S,), int32
-        Body of each sphere.
-    body_mass : ndarray, shape (B,)
-        Body masses, kg.
+    sph_state : ndarray, shape (S, 12)
+        Packed sphere data, one row per sphere (one or two cache lines per partner):
+        position (m), radius (m), velocity (m/s), body mass (kg), angular velocity (rad/s),
+        padding; see :data:`dem.integrator.STATE_COLUMNS`.
     law : ndarray, shape (6,)
         Contact law parameters.
     dt : float
         Time step, s.
     period_y : float
         Period along y (m), or 0 when y is not periodic.
-    force_buf, torque_buf : ndarray, shape (T, S, 3)
-        Per-thread accumulators (zeroed by the caller): force (N) and torque about the
-        sphere centre (N m).
+    chunks : ndarray, shape (C + 1,), int64
+        Sphere ranges (:func:`pair_chunks`).
+    loads : ndarray, shape (S, 6)
+        Accumulators (added to): force (N) and torque about the sphere centre (N m).
+    spill_loads : ndarray, shape (C, S, 6)
+        Per-chunk accumulators for partners beyond the chunk (zero on entry where used).
+    spill_top : ndarray, shape (C,), int64
+        Output: the largest sphere index each chunk spilled to (-1 for none).
     """
-    n_spheres = sph_radius.shape[0]
     mu = law[3]
-    rolling = law[5] > 0.0
-    for i in prange(n_spheres):
-        tid = get_thread_id()
-        xi = sph_pos[i, 0]
-        yi = sph_pos[i, 1]
-        zi = sph_pos[i, 2]
-        ri = sph_radius[i]
-        mi = body_mass[sph_body[i]]
-        fxi = 0.0
-        fyi = 0.0
-        fzi = 0.0
-        txi = 0.0
-        tyi = 0.0
-        tzi = 0.0
-        for p in range(row_start[i], row_start[i + 1]):
-            j = neighbours[p]
-            dx = sph_pos[j, 0] - xi
-            dy = sph_pos[j, 1] - yi
-            dz = sph_pos[j, 2] - zi
-            if period_y > 0.0:
-                dy -= period_y * np.rint(dy / period_y)
-            rj = sph_radius[j]
-            rsum = ri + rj
-            d2 = dx * dx + dy * dy + dz * dz
-            if d2 >= rsum * rsum:
-                for k in range(hist.shape[1]):
-                    hist[p, k] = 0.0
-                continue
-            dist = math.sqrt(d2)
-            inv = 1.0 / dist
-            nx = dx * inv
-            ny = dy * inv
-            nz = dz * inv
-            delta = rsum - dist
-            # lever arms: the undeformed radii (Cundall-Strack, as LIGGGHTS)
-            ai = ri
-            aj = rj
-            # contact-point velocities: v + w x r, r_i = ai n, r_j = -aj n
-            wix = sph_omega[i, 0]
-            wiy = sph_omega[i, 1]
-            wiz = sph_omega[i, 2]
-            wjx = sph_omega[j, 0]
-            wjy = sph_omega[j, 1]
-            wjz = sph_omega[j, 2]
-            vix = sph_vel[i, 0] + ai * (wiy * nz - wiz * ny)
-            viy = sph_vel[i, 1] + ai * (wiz * nx - wix * nz)
-            viz = sph_vel[i, 2] + ai * (wix * ny - wiy * nx)
-            vjx = sph_vel[j, 0] - aj * (wjy * nz - wjz * ny)
-            vjy = sph_vel[j, 1] - aj * (wjz * nx - wjx * nz)
-            vjz = sph_vel[j, 2] - aj * (wjx * ny - wjy * nx)
-            mj = body_mass[sph_body[j]]
-            r_eff = ri * rj / rsum
-            m_eff = mi * mj / (mi + mj)
-            i_roll = 0.0
-            if rolling:
-                # rolling inertia of two spheres about their contact points: 7/5 m r^2 each
-                i_roll = 1.0 / (1.0 / (1.4 * mi * ri * ri) + 1.0 / (1.4 * mj * rj * rj))
-            fx, fy, fz, mx, my, mz = contact_force(
-                delta,
-                nx,
-                ny,
-                nz,
-                vjx - vix,
-                vjy - viy,
-                vjz - viz,
-                wix - wjx,
-                wiy - wjy,
-                wiz - wjz,
-                r_eff,
-                m_eff,
-                i_roll,
-                mu,
-                law,
-                dt,
-                hist,
-                p,
-            )
-            # torque about each centre: r x F with r_i = ai n, r_j = -aj n, F_j = -F_i
-            cx = ny * fz - nz * fy
-            cy = nz * fx - nx * fz
-            cz = nx * fy - ny * fx
-            fxi += fx
-            fyi += fy
-            fzi += fz
-            txi += ai * cx + mx
-            tyi += ai * cy + my
-            tzi += ai * cz + mz
-            force_buf[tid, j, 0] -= fx
-            force_buf[tid, j, 1] -= fy
-            force_buf[tid, j, 2] -= fz
-            torque_buf[tid, j, 0] += aj * cx - mx
-            torque_buf[tid, j, 1] += aj * cy - my
-            torque_buf[tid, j, 2] += aj * cz - mz
-        force_buf[tid, i, 0] += fxi
-        force_buf[tid, i, 1] += fyi
-        force_buf[tid, i, 2] += fzi
-        torque_buf[tid, i, 0] += txi
-        torque_buf[tid, i, 1] += tyi
-        torque_buf[tid, i, 2] += tzi
+    rolling = law[5] > 0.0 and hist.shape[1] >= 6
+    n_chunks = chunks.shape[0] - 1
+    for c in prange(n_chunks):
+        hi = chunks[c + 1]
+        top = -1
+        for i in range(chunks[c], hi):
+            xi = sph_state[i, 0]
+            yi = sph_state[i, 1]
+            zi = sph_state[i, 2]
+            vxi = sph_state[i, 4]
+            vyi = sph_state[i, 5]
+            vzi = sph_state[i, 6]
+            wix = sph_state[i, 8]
+            wiy = sph_state[i, 9]
+            wiz = sph_state[i, 10]
+            ri = sph_state[i, 3]
+            mi = sph_state[i, 7]
+            fxi = 0.0
+            fyi = 0.0
+            fzi = 0.0
+            txi = 0.0
+            tyi = 0.0
+            tzi = 0.0
+            for p in range(row_start[i], row_start[i + 1]):
+                j = neighbours[p]
+                dx = sph_state[j, 0] - xi
+                dy = sph_state[j, 1] - yi
+                dz = sph_state[j, 2] - zi
+                if period_y > 0.0:
+                    dy -= period_y * np.rint(dy / period_y)
+                rj = sph_state[j, 3]
+                rsum = ri + rj
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 >= rsum * rsum:
+                    for k in range(hist.shape[1]):
+                        hist[p, k] = 0.0
+                    continue
+                dist = math.sqrt(d2)
+                inv = 1.0 / dist
+                nx = dx * inv
+                ny = dy * inv
+                nz = dz * inv
+                delta = rsum - dist
+                # lever arms: the undeformed radii (Cundall-Strack, as LIGGGHTS); velocity of
+                # j relative to i at the contact point: v + w x r, r_i = ri n, r_j = -rj n
+                wjx = sph_state[j, 8]
+                wjy = sph_state[j, 9]
+                wjz = sph_state[j, 10]
+                rvx = (sph_state[j, 4] - rj * (wjy * nz - wjz * ny)) - (
+                    vxi + ri * (wiy * nz - wiz * ny)
+                )
+                rvy = (sph_state[j, 5] - rj * (wjz * nx - wjx * nz)) - (
+                    vyi + ri * (wiz * nx - wix * nz)
+                )
+                rvz = (sph_state[j, 6] - rj * (wjx * ny - wjy * nx)) - (
+                    vzi + ri * (wix * ny - wiy * nx)
+                )
+                mj = sph_state[j, 7]
+                r_eff = ri * rj / rsum
+                m_eff = mi * mj / (mi + mj)
+                mx = 0.0
+                my = 0.0
+                mz = 0.0
+                if rolling:
+                    # rolling inertia of two spheres about their contact points: 7/5 m r^2
+                    i_roll = 1.0 / (1.0 / (1.4 * mi * ri * ri) + 1.0 / (1.4 * mj * rj * rj))
+                    fx, fy, fz, mx, my, mz = contact_force(
+                        delta,
+                        nx,
+                        ny,
+                        nz,
+                        rvx,
+                        rvy,
+                        rvz,
+                        wix - wjx,
+                        wiy - wjy,
+                        wiz - wjz,
+                        r_eff,
+                        m_eff,
+                        i_roll,
+                        mu,
+                        law,
+                        dt,
+                        hist,
+                        p,
+                    )
+                else:
+                    fx, fy, fz, sx, sy, sz = sliding_contact(
+                        delta,
+                        nx,
+                        ny,
+                        nz,
+                        rvx,
+                        rvy,
+                        rvz,
+                        r_eff,
+                        m_eff,
+                        mu,
+                        law,
+                        dt,
+                        hist[p, 0],
+                        hist[p, 1],
+                        hist[p, 2],
+                    )
+                    hist[p, 0] = sx
+                    hist[p, 1] = sy
+                    hist[p, 2] = sz
+                # torque about each centre: r x F with r_i = ri n, r_j = -rj n, F_j = -F_i
+                cx = ny * fz - nz * fy
+                cy = nz * fx - nx * fz
+                cz = nx * fy - ny * fx
+                fxi += fx
+                fyi += fy
+                fzi += fz
+                txi += ri * cx + mx
+                tyi += ri * cy + my
+                tzi += ri * cz + mz
+                if j < hi:
+                    loads[j, 0] -= fx
+                    loads[j, 1] -= fy
+                    loads[j, 2] -= fz
+                    loads[j, 3] += rj * cx - mx
+                    loads[j, 4] += rj * cy - my
+                    loads[j, 5] += rj * cz - mz
+                else:
+                    spill_loads[c, j, 0] -= fx
+                    spill_loads[c, j, 1] -= fy
+                    spill_loads[c, j, 2] -= fz
+                    spill_loads[c, j, 3] += rj * cx - mx
+                    spill_loads[c, j, 4] += rj * cy - my
+                    spill_loads[c, j, 5] += rj * cz - mz
+                    if j > top:
+                        top = j
+            loads[i, 0] += fxi
+            loads[i, 1] += fyi
+            loads[i, 2] += fzi
+            loads[i, 3] += txi
+            loads[i, 4] += tyi
+            loads[i, 5] += tzi
+        spill_top[c] = top
 
 
 @kernel

@@ -17,57 +17,32 @@ round-off.
 
 import math
 
+import numpy as np
 from numba import prange
 
 from dem.jit import kernel, parallel_kernel
 from dem.quaternion import multiply, rotate, rotate_inverse
 
+#: Columns of the packed per-sphere array ``sph_state`` (S, 12) that the contact loops read:
+#: the world-frame data of a sphere in one or two cache lines.
+STATE_COLUMNS = ("x", "y", "z", "radius", "vx", "vy", "vz", "body_mass", "wx", "wy", "wz", "pad")
 
-@parallel_kernel
-def kick(half_dt, vel, omega_b, quat, force, torque, mass, inertia, gravity, beta, fluid_vel):
-    """Half kick of linear velocity and body-frame angular velocity.
 
-    Parameters
-    ----------
-    half_dt : float
-        dt / 2, s.
-    vel : ndarray, shape (B, 3)
-        Body velocity, m/s (updated).
-    omega_b : ndarray, shape (B, 3)
-        Body-frame angular velocity, rad/s (updated).
-    quat : ndarray, shape (B, 4)
-    force, torque : ndarray, shape (B, 3)
-        Total force (N) and torque about the centre of mass (N m), world frame, without
-        gravity and without the implicit drag.
-    mass : ndarray, shape (B,)
-    inertia : ndarray, shape (B, 3)
-        Principal moments, kg m^2.
-    gravity : ndarray, shape (3,)
-        m/s^2.
-    beta : ndarray, shape (B,)
-        Implicit drag coefficient, kg/s (0 for none).
-    fluid_vel : ndarray, shape (B, 3)
-        Fluid velocity seen by each body, m/s.
+@kernel
+def _kick_values(half_dt, inv_m, beta, inv_damp, v, f, g, u):
+    """One component of a half kick with implicit drag: the new velocity, m/s.
+
+    ``inv_m`` = 1/m (1/kg) and ``inv_damp`` = 1 / (1 + half_dt beta / m) are computed once per
+    body (divisions are the slow part of the kick).
     """
-    for b in prange(vel.shape[0]):
-        m = mass[b]
-        damp = 1.0 + half_dt * beta[b] / m
-        for k in range(3):
-            vel[b, k] = (
-                vel[b, k] + half_dt * (force[b, k] / m + gravity[k] + beta[b] * fluid_vel[b, k] / m)
-            ) / damp
-        tx, ty, tz = rotate_inverse(
-            quat[b, 0],
-            quat[b, 1],
-            quat[b, 2],
-            quat[b, 3],
-            torque[b, 0],
-            torque[b, 1],
-            torque[b, 2],
-        )
-        omega_b[b, 0] += half_dt * tx / inertia[b, 0]
-        omega_b[b, 1] += half_dt * ty / inertia[b, 1]
-        omega_b[b, 2] += half_dt * tz / inertia[b, 2]
+    return (v + half_dt * (f * inv_m + g + beta * u * inv_m)) * inv_damp
+
+
+@kernel
+def _angular_kick(half_dt, q0, q1, q2, q3, tx, ty, tz, w0, w1, w2, i0, i1, i2):
+    """Half kick of the body-frame angular velocity by a world-frame torque (N m)."""
+    bx, by, bz = rotate_inverse(q0, q1, q2, q3, tx, ty, tz)
+    return w0 + half_dt * bx / i0, w1 + half_dt * by / i1, w2 + half_dt * bz / i2
 
 
 @kernel
@@ -100,6 +75,58 @@ def _axis_rotation(q0, q1, q2, q3, l0, l1, l2, i0, i1, i2, axis, tau):
     else:
         l0, l1 = ct * l0 + st * l1, -st * l0 + ct * l1
     return q0, q1, q2, q3, l0, l1, l2
+
+
+@parallel_kernel
+def kick(half_dt, vel, omega_b, quat, force, torque, mass, inertia, gravity, beta, fluid_vel):
+    """Half kick of linear velocity and body-frame angular velocity.
+
+    Parameters
+    ----------
+    half_dt : float
+        dt / 2, s.
+    vel : ndarray, shape (B, 3)
+        Body velocity, m/s (updated).
+    omega_b : ndarray, shape (B, 3)
+        Body-frame angular velocity, rad/s (updated).
+    quat : ndarray, shape (B, 4)
+    force, torque : ndarray, shape (B, 3)
+        Total force (N) and torque about the centre of mass (N m), world frame, without
+        gravity and without the implicit drag.
+    mass : ndarray, shape (B,)
+    inertia : ndarray, shape (B, 3)
+        Principal moments, kg m^2.
+    gravity : ndarray, shape (3,)
+        m/s^2.
+    beta : ndarray, shape (B,)
+        Implicit drag coefficient, kg/s (0 for none).
+    fluid_vel : ndarray, shape (B, 3)
+        Fluid velocity seen by each body, m/s.
+    """
+    for b in prange(vel.shape[0]):
+        inv_m = 1.0 / mass[b]
+        be = beta[b]
+        inv_damp = 1.0 / (1.0 + half_dt * be * inv_m)
+        for k in range(3):
+            vel[b, k] = _kick_values(
+                half_dt, inv_m, be, inv_damp, vel[b, k], force[b, k], gravity[k], fluid_vel[b, k]
+            )
+        omega_b[b, 0], omega_b[b, 1], omega_b[b, 2] = _angular_kick(
+            half_dt,
+            quat[b, 0],
+            quat[b, 1],
+            quat[b, 2],
+            quat[b, 3],
+            torque[b, 0],
+            torque[b, 1],
+            torque[b, 2],
+            omega_b[b, 0],
+            omega_b[b, 1],
+            omega_b[b, 2],
+            inertia[b, 0],
+            inertia[b, 1],
+            inertia[b, 2],
+        )
 
 
 @parallel_kernel
@@ -138,15 +165,15 @@ def drift(dt, pos, vel, quat, omega_b, inertia, period_y, y_lower):
             continue
         if i0 == i1 and i1 == i2:
             # isotropic body (a sphere): omega_b is constant, one exact rotation
-            w = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2) / i0
-            half = 0.5 * w * dt
-            sh = math.sin(half) / (w * i0)
+            l_abs = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
+            half = 0.5 * l_abs / i0 * dt
+            sh = math.sin(half) / l_abs
             q0, q1, q2, q3 = multiply(q0, q1, q2, q3, math.cos(half), l0 * sh, l1 * sh, l2 * sh)
-            norm = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
-            quat[b, 0] = q0 / norm
-            quat[b, 1] = q1 / norm
-            quat[b, 2] = q2 / norm
-            quat[b, 3] = q3 / norm
+            inv_norm = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+            quat[b, 0] = q0 * inv_norm
+            quat[b, 1] = q1 * inv_norm
+            quat[b, 2] = q2 * inv_norm
+            quat[b, 3] = q3 * inv_norm
             continue
         q0, q1, q2, q3, l0, l1, l2 = _axis_rotation(q0, q1, q2, q3, l0, l1, l2, i0, i1, i2, 0, h)
         q0, q1, q2, q3, l0, l1, l2 = _axis_rotation(q0, q1, q2, q3, l0, l1, l2, i0, i1, i2, 1, h)
@@ -165,7 +192,14 @@ def drift(dt, pos, vel, quat, omega_b, inertia, period_y, y_lower):
 
 @parallel_kernel
 def place_spheres(
-    body_pos, body_vel, quat, omega_b, sph_first, sph_offset, sph_pos, sph_vel, sph_omega
+    body_pos,
+    body_vel,
+    quat,
+    omega_b,
+    sph_first,
+    sph_offset,
+    sph_pos,
+    sph_state,
 ):
     """World position, velocity and angular velocity of every member sphere.
 
@@ -178,8 +212,11 @@ def place_spheres(
         Spheres of body b are ``sph_first[b]:sph_first[b + 1]``.
     sph_offset : ndarray, shape (S, 3)
         Body-frame offsets from the centre of mass, m.
-    sph_pos, sph_vel, sph_omega : ndarray, shape (S, 3)
-        Outputs, world frame.
+    sph_pos : ndarray, shape (S, 3)
+        Output: sphere centres, m.
+    sph_state : ndarray, shape (S, 12)
+        Output: centre, velocity and angular velocity packed (:data:`STATE_COLUMNS`; the
+        radius and mass columns are left as they are).
     """
     for b in prange(body_pos.shape[0]):
         q0 = quat[b, 0]
@@ -191,36 +228,77 @@ def place_spheres(
             rx, ry, rz = rotate(
                 q0, q1, q2, q3, sph_offset[s, 0], sph_offset[s, 1], sph_offset[s, 2]
             )
-            sph_pos[s, 0] = body_pos[b, 0] + rx
-            sph_pos[s, 1] = body_pos[b, 1] + ry
-            sph_pos[s, 2] = body_pos[b, 2] + rz
-            sph_vel[s, 0] = body_vel[b, 0] + wy * rz - wz * ry
-            sph_vel[s, 1] = body_vel[b, 1] + wz * rx - wx * rz
-            sph_vel[s, 2] = body_vel[b, 2] + wx * ry - wy * rx
-            sph_omega[s, 0] = wx
-            sph_omega[s, 1] = wy
-            sph_omega[s, 2] = wz
+            x = body_pos[b, 0] + rx
+            y = body_pos[b, 1] + ry
+            z = body_pos[b, 2] + rz
+            vx = body_vel[b, 0] + wy * rz - wz * ry
+            vy = body_vel[b, 1] + wz * rx - wx * rz
+            vz = body_vel[b, 2] + wx * ry - wy * rx
+            sph_pos[s, 0] = x
+            sph_pos[s, 1] = y
+            sph_pos[s, 2] = z
+            sph_state[s, 0] = x
+            sph_state[s, 1] = y
+            sph_state[s, 2] = z
+            sph_state[s, 4] = vx
+            sph_state[s, 5] = vy
+            sph_state[s, 6] = vz
+            sph_state[s, 8] = wx
+            sph_state[s, 9] = wy
+            sph_state[s, 10] = wz
 
 
 @parallel_kernel
-def gather_body_loads(
-    sph_first, sph_pos, body_pos, force_buf, torque_buf, ext_force, ext_torque, force, torque
+def gather_and_kick(
+    half_dt,
+    sph_first,
+    sph_pos,
+    sph_loads,
+    spill_loads,
+    spill_lo,
+    spill_hi,
+    ext_force,
+    ext_torque,
+    force,
+    torque,
+    pos,
+    vel,
+    quat,
+    omega_b,
+    mass,
+    inertia,
+    gravity,
+    beta,
+    fluid_vel,
+    speed_sq,
 ):
-    """Sum sphere forces and torques (all threads) into body force and torque about the COM.
+    """Sum the sphere loads into body loads about the centre of mass, then :func:`kick`.
+
+    The sphere accumulators are zeroed as they are read, ready for the next step.
 
     Parameters
     ----------
+    half_dt : float
+        dt / 2 (s); 0 only gathers.
     sph_first : ndarray, shape (B + 1,)
     sph_pos : ndarray, shape (S, 3)
-    body_pos : ndarray, shape (B, 3)
-    force_buf, torque_buf : ndarray, shape (T, S, 3)
+    sph_loads : ndarray, shape (S, 6)
+        Sphere force (N) and torque about the sphere centre (N m); zeroed on return.
+    spill_loads : ndarray, shape (C, S, 6)
+        Per-chunk spill accumulators of :func:`dem.contact.pair_forces`; rows
+        ``spill_lo[c]..spill_hi[c]`` (inclusive) of slot c are read and zeroed.
+    spill_lo, spill_hi : ndarray, shape (C,), int64
     ext_force, ext_torque : ndarray, shape (B, 3)
         Extra loads (fluid forces), N and N m.
     force, torque : ndarray, shape (B, 3)
-        Outputs.
+        Outputs: total body loads, world frame.
+    pos, vel, quat, omega_b, mass, inertia, gravity, beta, fluid_vel
+        As in :func:`kick` (``vel`` and ``omega_b`` updated).
+    speed_sq : ndarray, shape (B,)
+        Output: squared speed after the kick, m^2/s^2 (+inf where it is NaN).
     """
-    n_threads = force_buf.shape[0]
-    for b in prange(body_pos.shape[0]):
+    n_chunks = spill_lo.shape[0]
+    for b in prange(pos.shape[0]):
         fx = ext_force[b, 0]
         fy = ext_force[b, 1]
         fz = ext_force[b, 2]
@@ -228,19 +306,27 @@ def gather_body_loads(
         ty = ext_torque[b, 1]
         tz = ext_torque[b, 2]
         for s in range(sph_first[b], sph_first[b + 1]):
-            sfx = 0.0
-            sfy = 0.0
-            sfz = 0.0
-            for t in range(n_threads):
-                sfx += force_buf[t, s, 0]
-                sfy += force_buf[t, s, 1]
-                sfz += force_buf[t, s, 2]
-                tx += torque_buf[t, s, 0]
-                ty += torque_buf[t, s, 1]
-                tz += torque_buf[t, s, 2]
-            rx = sph_pos[s, 0] - body_pos[b, 0]
-            ry = sph_pos[s, 1] - body_pos[b, 1]
-            rz = sph_pos[s, 2] - body_pos[b, 2]
+            sfx = sph_loads[s, 0]
+            sfy = sph_loads[s, 1]
+            sfz = sph_loads[s, 2]
+            tx += sph_loads[s, 3]
+            ty += sph_loads[s, 4]
+            tz += sph_loads[s, 5]
+            for k in range(6):
+                sph_loads[s, k] = 0.0
+            for c in range(n_chunks):
+                if spill_lo[c] <= s and s <= spill_hi[c]:
+                    sfx += spill_loads[c, s, 0]
+                    sfy += spill_loads[c, s, 1]
+                    sfz += spill_loads[c, s, 2]
+                    tx += spill_loads[c, s, 3]
+                    ty += spill_loads[c, s, 4]
+                    tz += spill_loads[c, s, 5]
+                    for k in range(6):
+                        spill_loads[c, s, k] = 0.0
+            rx = sph_pos[s, 0] - pos[b, 0]
+            ry = sph_pos[s, 1] - pos[b, 1]
+            rz = sph_pos[s, 2] - pos[b, 2]
             fx += sfx
             fy += sfy
             fz += sfz
@@ -253,15 +339,30 @@ def gather_body_loads(
         torque[b, 0] = tx
         torque[b, 1] = ty
         torque[b, 2] = tz
-
-
-@parallel_kernel
-def zero_buffers(force_buf, torque_buf):
-    """Zero the per-thread accumulators (T, S, 3)."""
-    n_t = force_buf.shape[0]
-    n_s = force_buf.shape[1]
-    for s in prange(n_s):
-        for t in range(n_t):
-            for k in range(3):
-                force_buf[t, s, k] = 0.0
-                torque_buf[t, s, k] = 0.0
+        inv_m = 1.0 / mass[b]
+        be = beta[b]
+        inv_d = 1.0 / (1.0 + half_dt * be * inv_m)
+        vx = _kick_values(half_dt, inv_m, be, inv_d, vel[b, 0], fx, gravity[0], fluid_vel[b, 0])
+        vy = _kick_values(half_dt, inv_m, be, inv_d, vel[b, 1], fy, gravity[1], fluid_vel[b, 1])
+        vz = _kick_values(half_dt, inv_m, be, inv_d, vel[b, 2], fz, gravity[2], fluid_vel[b, 2])
+        vel[b, 0] = vx
+        vel[b, 1] = vy
+        vel[b, 2] = vz
+        omega_b[b, 0], omega_b[b, 1], omega_b[b, 2] = _angular_kick(
+            half_dt,
+            quat[b, 0],
+            quat[b, 1],
+            quat[b, 2],
+            quat[b, 3],
+            tx,
+            ty,
+            tz,
+            omega_b[b, 0],
+            omega_b[b, 1],
+            omega_b[b, 2],
+            inertia[b, 0],
+            inertia[b, 1],
+            inertia[b, 2],
+        )
+        v2 = vx**2 + vy**2 + vz**2
+        speed_sq[b] = v2 if v2 == v2 else np.inf  # NaN -> inf

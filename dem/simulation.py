@@ -4,7 +4,16 @@ One step (velocity Verlet with the rotational splitting of :mod:`dem.integrator`
 
     kick(dt/2) -> drift(dt) -> walls/gate update -> place member spheres ->
     rebuild the neighbour list if any sphere moved more than skin/2 (spatial sort every
-    ``sort_every`` rebuilds) -> contact forces (pairs, walls) -> body loads -> kick(dt/2)
+    ``sort_every`` rebuilds) -> contact forces (pairs; walls only for the spheres that were
+    within a skin of them at the last rebuild) -> body loads and kick(dt/2) in one pass
+
+The contact loops read the spheres from one packed array (``sph_state``, see
+:data:`dem.integrator.STATE_COLUMNS`) and add into one (S, 6) load array that the gather
+zeroes as it reads. With several threads the pair loop runs one contiguous range of spheres
+per thread (ranges of equal work, :func:`dem.contact.pair_chunks`), so results do not depend
+on the thread schedule. What follows from the list and the bodies (ranges, wall candidates,
+packed radius and mass) is recomputed whenever those arrays are replaced: after a rebuild, a
+spatial sort or a checkpoint restore.
 
 Fluid coupling enters through per-body arrays in user order: an explicit force and torque,
 and an implicit linear drag ``beta (u - v)`` (see :meth:`Simulation.set_fluid_loads`).
@@ -16,7 +25,7 @@ import numba
 import numpy as np
 
 from dem.contact import pair_chunks, pair_elastic_energy, pair_forces
-from dem.integrator import advance, gather_and_kick, place_spheres
+from dem.integrator import drift, gather_and_kick, kick, place_spheres
 from dem.neighbours import VerletList
 from dem.walls import wall_candidates, wall_elastic_energy, wall_forces, wall_table
 
@@ -102,18 +111,17 @@ class Simulation:
         self.n_threads = max(1, min(int(n_threads), numba.config.NUMBA_NUM_THREADS))
         # sphere load accumulators (zero between steps) and the per-chunk spill slots of
         # the pair loop (dem.contact.pair_forces); one chunk per thread
-        self.sph_force = np.zeros((n_s, 3))
-        self.sph_torque = np.zeros((n_s, 3))
-        n_spill = self.n_threads if self.n_threads > 1 else 0
-        self.spill_force = np.zeros((self.n_threads, n_s if n_spill else 0, 3))
-        self.spill_torque = np.zeros_like(self.spill_force)
+        self.sph_loads = np.zeros((n_s, 6))
+        self.spill_loads = np.zeros((self.n_threads, n_s if self.n_threads > 1 else 0, 6))
         self.spill_top = np.full(self.n_threads, -1, dtype=np.int64)
         self.speed_sq = np.zeros(n_b)
         self._derived_key = None
         self.wall_hist = np.zeros((n_s, len(self.walls), h_width))
         self.sph_pos = np.zeros((n_s, 3))
-        self.sph_vel = np.zeros((n_s, 3))
-        self.sph_omega = np.zeros((n_s, 3))
+        # sphere centre, velocity and angular velocity packed with radius and body mass for
+        # the contact loops (dem.integrator.STATE_COLUMNS); refilled by every placement.
+        # sph_vel and sph_omega are views into it.
+        self.sph_state = np.zeros((n_s, 12))
         self.force = np.zeros((n_b, 3))
         self.torque = np.zeros((n_b, 3))
         self.ext_force = np.zeros((n_b, 3))
@@ -134,6 +142,24 @@ class Simulation:
         finally:
             numba.set_num_threads(previous)
 
+    @property
+    def sph_vel(self):
+        """Sphere velocities, world frame, m/s: (S, 3) view into ``sph_state``."""
+        return self.sph_state[:, 4:7]
+
+    @sph_vel.setter
+    def sph_vel(self, value):
+        self.sph_state[:, 4:7] = value
+
+    @property
+    def sph_omega(self):
+        """Sphere angular velocities, world frame, rad/s: (S, 3) view into ``sph_state``."""
+        return self.sph_state[:, 8:11]
+
+    @sph_omega.setter
+    def sph_omega(self, value):
+        self.sph_state[:, 8:11] = value
+
     # ----------------------------------------------------------------- stepping
     def step(self, n=1):
         """Advance ``n`` time steps."""
@@ -145,23 +171,16 @@ class Simulation:
             numba.set_num_threads(previous)
 
     def _step(self, n):
-        b, s = self.bodies, self.spheres
+        b = self.bodies
         half = 0.5 * self.dt
         nl = self.neighbours
         for _ in range(n):
             self._refresh_derived()
-            if nl.ref_pos is None or nl.ref_pos.shape != self.sph_pos.shape:
-                ref = self.sph_pos.copy()  # not built yet: rebuild below in any case
-                nl.ref_pos = None
-            else:
-                ref = nl.ref_pos
-            d2 = advance(
+            kick(
                 half,
-                self.dt,
-                b.position,
                 b.velocity,
-                b.quaternion,
                 b.omega_body,
+                b.quaternion,
                 self.force,
                 self.torque,
                 b.mass,
@@ -169,20 +188,22 @@ class Simulation:
                 self.gravity,
                 self.beta,
                 self.fluid_vel,
+            )
+            drift(
+                self.dt,
+                b.position,
+                b.velocity,
+                b.quaternion,
+                b.omega_body,
+                b.inertia,
                 self.period_y,
                 self.lower[1],
-                s.first,
-                s.offset,
-                self.sph_pos,
-                self.sph_vel,
-                self.sph_omega,
-                ref,
-                self.n_threads,
             )
             self.n_steps += 1
             self.time = self.n_steps * self.dt
             self._update_walls()
-            if nl.ref_pos is None or d2 > (0.5 * nl.skin) ** 2:
+            self._place()
+            if nl.needs_rebuild(self.sph_pos):
                 self._rebuild()
                 self._refresh_derived()
             self._compute_forces(half)
@@ -209,8 +230,7 @@ class Simulation:
             s.first,
             s.offset,
             self.sph_pos,
-            self.sph_vel,
-            self.sph_omega,
+            self.sph_state,
         )
 
     def _refresh_derived(self):
@@ -218,16 +238,18 @@ class Simulation:
         (after a rebuild, a spatial sort or a checkpoint restore): per-sphere masses, the
         work ranges of the pair loop and the spheres near each wall."""
         b, s, nl = self.bodies, self.spheres, self.neighbours
-        key = (nl.row_start, nl.ref_pos, s.body, b.mass, self.wall_table)
+        key = (nl.row_start, nl.ref_pos, s.body, s.radius, b.mass, self.wall_table)
         old = self._derived_key
         if old is not None and all(x is y for x, y in zip(key, old, strict=True)):
             return
         self._derived_key = key
-        self.sph_mass = np.ascontiguousarray(b.mass[s.body])
+        self.sph_state[:, 3] = s.radius
+        self.sph_state[:, 7] = b.mass[s.body]
         self.chunks = pair_chunks(nl.row_start, self.n_threads)
-        if self.walls and nl.ref_pos is not None:
+        if self.walls:
+            ref = nl.ref_pos if nl.ref_pos is not None else self.sph_pos
             self.wall_spheres, self.wall_near = wall_candidates(
-                self.wall_table, nl.ref_pos, s.radius, nl.skin, self.wall_hist
+                self.wall_table, ref, s.radius, nl.skin, self.wall_hist
             )
 
     def _compute_forces(self, half_dt=0.0):
@@ -238,19 +260,13 @@ class Simulation:
             nl.row_start,
             nl.neighbours,
             nl.hist,
-            self.sph_pos,
-            self.sph_vel,
-            self.sph_omega,
-            s.radius,
-            self.sph_mass,
+            self.sph_state,
             self.law,
             self.dt,
             self.period_y,
             self.chunks,
-            self.sph_force,
-            self.sph_torque,
-            self.spill_force,
-            self.spill_torque,
+            self.sph_loads,
+            self.spill_loads,
             self.spill_top,
         )
         if self.walls:
@@ -259,24 +275,17 @@ class Simulation:
                 self.wall_hist,
                 self.wall_spheres,
                 self.wall_near,
-                self.sph_pos,
-                self.sph_vel,
-                self.sph_omega,
-                s.radius,
-                self.sph_mass,
+                self.sph_state,
                 self.law,
                 self.dt,
-                self.sph_force,
-                self.sph_torque,
+                self.sph_loads,
             )
         gather_and_kick(
             half_dt,
             s.first,
             self.sph_pos,
-            self.sph_force,
-            self.sph_torque,
-            self.spill_force,
-            self.spill_torque,
+            self.sph_loads,
+            self.spill_loads,
             self.chunks[1:],
             self.spill_top,
             self.ext_force,

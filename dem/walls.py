@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
-from dem.contact import contact_force
+from dem.contact import contact_force, sliding_contact
 from dem.jit import kernel, parallel_kernel
 
 PLANE = 0
@@ -86,22 +86,76 @@ def wall_table(walls):
     return np.array([w.row() for w in walls], dtype=np.float64)
 
 
+@kernel
+def wall_candidates(walls, sph_pos, sph_radius, margin, wall_hist):
+    """Sphere-wall pairs that can touch before the next neighbour-list rebuild.
+
+    A sphere moves less than half the skin between rebuilds and the walls are fixed, so only
+    pairs with a gap below ``radius + margin`` (margin = the skin) need testing until then.
+    The history of every other pair is zeroed (they are apart).
+
+    Parameters
+    ----------
+    walls : ndarray, shape (W, 13)
+        Wall table.
+    sph_pos : ndarray, shape (S, 3)
+        Sphere positions at the rebuild, m.
+    sph_radius : ndarray, shape (S,)
+        Radii, m.
+    margin : float
+        Extra gap, m.
+    wall_hist : ndarray, shape (S, W, H)
+        Sphere-wall spring history (zeroed outside the candidates).
+
+    Returns
+    -------
+    tuple of ndarray
+        ``spheres`` (K,), int64, ascending: spheres near some wall; ``near`` (K, W), bool:
+        which walls each of them may touch.
+    """
+    n = sph_radius.shape[0]
+    n_walls = walls.shape[0]
+    flags = np.zeros((n, n_walls), dtype=np.bool_)
+    count = 0
+    for s in range(n):
+        any_near = False
+        for w in range(n_walls):
+            gap = wall_gap(walls[w], sph_pos[s, 0], sph_pos[s, 1], sph_pos[s, 2])
+            if gap < sph_radius[s] + margin:
+                flags[s, w] = True
+                any_near = True
+            else:
+                for k in range(wall_hist.shape[2]):
+                    wall_hist[s, w, k] = 0.0
+        if any_near:
+            count += 1
+    spheres = np.empty(count, dtype=np.int64)
+    near = np.zeros((count, n_walls), dtype=np.bool_)
+    q = 0
+    for s in range(n):
+        hit = False
+        for w in range(n_walls):
+            if flags[s, w]:
+                hit = True
+                near[q, w] = True
+        if hit:
+            spheres[q] = s
+            q += 1
+    return spheres, near
+
+
 @parallel_kernel
 def wall_forces(
     walls,
     wall_hist,
-    sph_pos,
-    sph_vel,
-    sph_omega,
-    sph_radius,
-    sph_body,
-    body_mass,
+    candidates,
+    near,
+    sph_state,
     law,
     dt,
-    force_buf,
-    torque_buf,
+    loads,
 ):
-    """Add the forces of all active walls on every sphere into ``force_buf[0]``.
+    """Add the forces of all active walls on the candidate spheres into ``force``/``torque``.
 
     Parameters
     ----------
@@ -109,26 +163,29 @@ def wall_forces(
         Wall table.
     wall_hist : ndarray, shape (S, W, 3) or (S, W, 6)
         Tangential (and rolling) spring history of each sphere-wall pair.
-    sph_pos, sph_vel, sph_omega : ndarray, shape (S, 3)
-        Sphere positions (m), velocities (m/s), angular velocities (rad/s).
-    sph_radius : ndarray, shape (S,)
-    sph_body : ndarray, shape (S,)
-    body_mass : ndarray, shape (B,)
+    candidates : ndarray, shape (K,), int64
+        Spheres that may touch a wall (distinct), from :func:`wall_candidates`.
+    near : ndarray, shape (K, W), bool
+        Walls each candidate may touch.
+    sph_state : ndarray, shape (S, 12)
+        Packed sphere data (see :func:`dem.contact.pair_forces`).
     law : ndarray, shape (6,)
     dt : float
-    force_buf, torque_buf : ndarray, shape (T, S, 3)
-        Accumulators; this kernel writes thread slot 0 of each sphere (one sphere per
-        iteration, so there is no race).
+    loads : ndarray, shape (S, 6)
+        Accumulators: force (N) and torque about the sphere centre (N m); one sphere per
+        iteration, so there is no race.
     """
     n_walls = walls.shape[0]
-    for s in prange(sph_radius.shape[0]):
-        x = sph_pos[s, 0]
-        y = sph_pos[s, 1]
-        z = sph_pos[s, 2]
-        r = sph_radius[s]
-        hist = wall_hist[s]
+    rolling = law[5] > 0.0 and wall_hist.shape[2] >= 6
+    for q in prange(candidates.shape[0]):
+        s = candidates[q]
+        x = sph_state[s, 0]
+        y = sph_state[s, 1]
+        z = sph_state[s, 2]
+        r = sph_state[s, 3]
+        m = sph_state[s, 7]
         for w in range(n_walls):
-            if walls[w, 12] == 0.0:
+            if not near[q, w] or walls[w, 12] == 0.0:
                 continue
             px = walls[w, 1]
             py = walls[w, 2]
@@ -140,8 +197,8 @@ def wall_forces(
                 nz = walls[w, 6]
                 dist = (x - px) * nx + (y - py) * ny + (z - pz) * nz
                 if dist >= r:
-                    for k in range(hist.shape[1]):
-                        hist[w, k] = 0.0
+                    for k in range(wall_hist.shape[2]):
+                        wall_hist[s, w, k] = 0.0
                     continue
             else:
                 ux = walls[w, 4]
@@ -162,8 +219,8 @@ def wall_forces(
                 dz = rz - su * uz - sv * vz
                 d2 = dx * dx + dy * dy + dz * dz
                 if d2 >= r * r or d2 == 0.0:
-                    for k in range(hist.shape[1]):
-                        hist[w, k] = 0.0
+                    for k in range(wall_hist.shape[2]):
+                        wall_hist[s, w, k] = 0.0
                     continue
                 dist = math.sqrt(d2)
                 nx = dx / dist
@@ -173,40 +230,65 @@ def wall_forces(
             a = r  # lever arm: the undeformed radius, as for pairs
             # the sphere is "i", the wall "j" sits at -n from the sphere centre:
             # law normal from i to j is -n
-            wx = sph_omega[s, 0]
-            wy = sph_omega[s, 1]
-            wz = sph_omega[s, 2]
+            wx = sph_state[s, 8]
+            wy = sph_state[s, 9]
+            wz = sph_state[s, 10]
             # contact point velocity of the sphere: v + w x (-a n)
-            cvx = sph_vel[s, 0] - a * (wy * nz - wz * ny)
-            cvy = sph_vel[s, 1] - a * (wz * nx - wx * nz)
-            cvz = sph_vel[s, 2] - a * (wx * ny - wy * nx)
-            fx, fy, fz, mx, my, mz = contact_force(
-                delta,
-                -nx,
-                -ny,
-                -nz,
-                -cvx,
-                -cvy,
-                -cvz,
-                wx,
-                wy,
-                wz,
-                r,
-                body_mass[sph_body[s]],
-                1.4 * body_mass[sph_body[s]] * r * r,
-                walls[w, 10],
-                law,
-                dt,
-                hist,
-                w,
-            )
-            force_buf[0, s, 0] += fx
-            force_buf[0, s, 1] += fy
-            force_buf[0, s, 2] += fz
+            cvx = sph_state[s, 4] - a * (wy * nz - wz * ny)
+            cvy = sph_state[s, 5] - a * (wz * nx - wx * nz)
+            cvz = sph_state[s, 6] - a * (wx * ny - wy * nx)
+            mx = 0.0
+            my = 0.0
+            mz = 0.0
+            if rolling:
+                fx, fy, fz, mx, my, mz = contact_force(
+                    delta,
+                    -nx,
+                    -ny,
+                    -nz,
+                    -cvx,
+                    -cvy,
+                    -cvz,
+                    wx,
+                    wy,
+                    wz,
+                    r,
+                    m,
+                    1.4 * m * r * r,
+                    walls[w, 10],
+                    law,
+                    dt,
+                    wall_hist[s],
+                    w,
+                )
+            else:
+                fx, fy, fz, sx, sy, sz = sliding_contact(
+                    delta,
+                    -nx,
+                    -ny,
+                    -nz,
+                    -cvx,
+                    -cvy,
+                    -cvz,
+                    r,
+                    m,
+                    walls[w, 10],
+                    law,
+                    dt,
+                    wall_hist[s, w, 0],
+                    wall_hist[s, w, 1],
+                    wall_hist[s, w, 2],
+                )
+                wall_hist[s, w, 0] = sx
+                wall_hist[s, w, 1] = sy
+                wall_hist[s, w, 2] = sz
+            loads[s, 0] += fx
+            loads[s, 1] += fy
+            loads[s, 2] += fz
             # torque about the centre: (-a n) x F
-            torque_buf[0, s, 0] += -a * (ny * fz - nz * fy) + mx
-            torque_buf[0, s, 1] += -a * (nz * fx - nx * fz) + my
-            torque_buf[0, s, 2] += -a * (nx * fy - ny * fx) + mz
+            loads[s, 3] += -a * (ny * fz - nz * fy) + mx
+            loads[s, 4] += -a * (nz * fx - nx * fz) + my
+            loads[s, 5] += -a * (nx * fy - ny * fx) + mz
 
 
 @kernel

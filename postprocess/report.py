@@ -117,10 +117,17 @@ def _rows(m, ref):
     setup = ref.get("setup", {})
     sx = m["block"]["scale_xyz"][0]
     c_paper = setup.get("initial_volume_concentration")
-    runout = _paper(ref, kind, "runout_tip")
-    runout_text = _fmt(runout)
-    if runout is not None and abs(sx - 1.0) > 1e-6:
-        runout_text += f" (x {sx:.3g} = {_fmt(runout * sx)})"
+    blk = m["block"]
+    one_metre_block = abs(blk["x1"] - blk["x0"] - 1.0) < 0.05 and abs(blk["height"] - 1.0) < 0.05
+    if one_metre_block and _paper(ref, kind, "runout_tip_1m_block") is not None:
+        # the paper ran a 1 m x 1 m block too: compare with that, not a scaled 2 m block
+        runout = _paper(ref, kind, "runout_tip_1m_block")
+        runout_text = f"{_fmt(runout)} (paper's 1 m block)"
+    else:
+        runout = _paper(ref, kind, "runout_tip")
+        runout_text = _fmt(runout)
+        if runout is not None and abs(sx - 1.0) > 1e-6:
+            runout_text += f" (x {sx:.3g} = {_fmt(runout * sx)})"
     tan_text = f"{_fmt(m['tan_repose'])} +- {_fmt(m['tan_repose_se'], 2)}"
     return [
         (

@@ -66,6 +66,10 @@ BASE = {
     "walls": [
         {"name": "floor", "kind": "plane", "point": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0]},
         {"name": "back", "kind": "plane", "point": [0.0, 0.0, 0.0], "normal": [1.0, 0.0, 0.0]},
+        # closed box: a body leaving the domain would stop the run (run.stop_on_leave)
+        {"name": "end", "kind": "plane", "point": [0.6, 0.0, 0.0], "normal": [-1.0, 0.0, 0.0]},
+        {"name": "left", "kind": "plane", "point": [0.0, 0.0, 0.0], "normal": [0.0, 1.0, 0.0]},
+        {"name": "right", "kind": "plane", "point": [0.0, 0.2, 0.0], "normal": [0.0, -1.0, 0.0]},
         {
             "name": "gate",
             "kind": "rectangle",

@@ -1,0 +1,302 @@
+"""Hard cases of the coupled CFD-DEM run: each must run without NaN or blow-up.
+
+Each test's docstring says why its case is hard. All use :class:`CoupledRun` with the real
+demInterFoam on small boxes (seconds each). The pressure / drag coupling is explicit in the
+fluid fields of ``t_n`` and implicit in the slip (see :mod:`coupling.coupling_checks`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coupling.config import scene_from_dict
+from coupling.coupling_checks import CouplingWarning, response_time, terminal_velocity
+
+
+@pytest.fixture(scope="module")
+def solver_built():
+    """Skip unless OpenFOAM and the compiled demInterFoam are there."""
+    from coupling.errors import FoamNotInstalledError
+    from coupling.foam_env import foam_environment
+    from coupling.foam_setup import FoamSetupError, ensure_solver
+
+    try:
+        foam_environment()
+        return ensure_solver(quiet=True)
+    except (FoamNotInstalledError, FoamSetupError) as exc:
+        pytest.skip(f"demInterFoam not built: {exc}")
+
+
+def box_scene(name, upper, bodies, *, material, fluid, coupled, end, output, periodic_y=False):
+    """A closed coupled box with a floor; ``bodies`` as the scene's explicit list."""
+    data = {
+        "name": name,
+        "fluid": "coupled",
+        "gravity": [0, 0, -9.81],
+        "domain": {"lower": [0, 0, 0], "upper": list(upper), "periodic_y": periodic_y},
+        "material": {"poisson_ratio": 0.3, **material},
+        "walls": [
+            {"name": "floor", "kind": "plane", "point": [0, 0, 0], "normal": [0, 0, 1]},
+            {"name": "x0", "kind": "plane", "point": [0, 0, 0], "normal": [1, 0, 0]},
+            {"name": "x1", "kind": "plane", "point": list(upper), "normal": [-1, 0, 0]},
+        ],
+        "particles": {"source": "explicit", "bodies": bodies},
+        "time": {"end": end, "output_interval": output, "impact_velocity": 0.5},
+        "fluid_properties": {"water_level": upper[2], "added_mass": 0.5, **fluid},
+        "coupled": {"mode": "unresolved", "eps_min": 0.3, **coupled},
+    }
+    return scene_from_dict(data, Path(__file__))
+
+
+def newton_terminal_velocity(d, rho_s, rho_f, mu, g=9.81):
+    """Terminal velocity, m/s, with the full Schiller-Naumann curve (Cd = 0.44 above Re 1000).
+
+    Bisection on ``(rho_s - rho_f) g pi d^3 / 6 = Cd(Re) rho_f w^2 pi d^2 / 8``.
+    (:func:`coupling.coupling_checks.terminal_velocity` caps Re at 1000 inside the
+    Stokes correction and gives 1.12 m/s for this sphere instead.)
+    """
+    from coupling.drag import schiller_naumann_cd
+
+    lo, hi = 1e-6, 100.0
+    for _ in range(200):
+        w = 0.5 * (lo + hi)
+        cd = float(schiller_naumann_cd(rho_f * d * w / mu))
+        if cd * rho_f * w * w * math.pi * d * d / 8 > (rho_s - rho_f) * g * math.pi * d**3 / 6:
+            hi = w
+        else:
+            lo = w
+    return 0.5 * (lo + hi)
+
+
+def finite_fluid(case_dir):
+    """Largest |U| over all written time folders (raises on NaN)."""
+    from coupling.foam_case import time_directories
+    from coupling.foam_io import read_internal_field, read_n_cells
+
+    n = read_n_cells(case_dir)
+    worst = 0.0
+    for t, folder in time_directories(case_dir):
+        if t == 0.0:  # the start folder holds the template's macros
+            continue
+        u = read_internal_field(folder / "U", n)
+        assert np.isfinite(u).all(), f"NaN in {folder / 'U'}"
+        worst = max(worst, float(np.abs(u).max()))
+    return worst
+
+
+@pytest.mark.openfoam
+def test_light_particle_with_long_coupling_interval(tmp_path, solver_built):
+    """Density ratio 1.05, coupling interval 10 x the explicit limit 2 tau_p.
+
+    Hard because an explicit drag ``beta (u - v_n)`` held over an interval longer than
+    ``2 tau_p`` overshoots and diverges (forward Euler on ``dv/dt = -(v - u)/tau_p``); and a
+    light particle has a short ``tau_p`` and a large added mass (0.5 of the displaced
+    water: half its own mass). Here tau_p = 1.17 ms and the interval 23.4 ms (one macro step
+    of 10 fluid steps). The implicit drag must put the sphere on its terminal velocity
+    (Stokes, 0.54 mm/s) without overshoot; the check only warns.
+    """
+    from coupling.coupled_driver import CoupledRun
+    from dem.output import read_particle_file
+
+    rho_s, rho_f, mu, d = 1050.0, 1000.0, 0.05, 1e-3
+    tau = response_time(d, rho_s, rho_f, mu)
+    w = terminal_velocity(d, rho_s, rho_f, mu)
+    assert tau == pytest.approx(rho_s * d * d / (18 * mu), rel=0.01)  # Re = 0.01
+    dt_macro = 20.0 * tau
+    scene = box_scene(
+        "light_particle",
+        (0.02, 0.02, 0.02),
+        [{"position": [0.01, 0.01, 0.012], "diameter": d}],
+        material={"density": rho_s, "youngs_modulus": 1e6, "restitution": 0.5},
+        fluid={"density": rho_f, "viscosity": mu, "drag_law": "schiller_naumann"},
+        coupled={
+            "cell_size": 0.005,
+            "fluid_dt": dt_macro / 10,
+            "fluid_steps_per_macro": 10,
+            "free_surface": False,
+            "void_fraction": "divided",
+        },
+        end=10 * dt_macro,
+        output=dt_macro,
+    )
+    with pytest.warns(CouplingWarning, match="response time"):
+        h5 = CoupledRun(scene, tmp_path / "run", vtk=False).run()
+    vz = read_particle_file(h5).velocity[:, 0, 2]
+    assert np.isfinite(vz).all()
+    # one interval is 20 tau_p: from the first output on the sphere is at terminal velocity
+    assert -vz[1] == pytest.approx(w, rel=0.01)  # no overshoot after the first interval
+    # then +2 % in 0.23 s: the sphere drags the water of its 5 mm cell along (two-way)
+    np.testing.assert_allclose(-vz[1:], w, rtol=0.03)
+    assert np.all(np.diff(-vz[1:]) > -0.005 * w)  # no oscillation (measured: one 0.2 % dip)
+    assert finite_fluid(tmp_path / "run" / "fluid") < 10 * w
+
+
+@pytest.mark.openfoam
+def test_compacted_bed_in_cells_smaller_than_the_particles(tmp_path, solver_built):
+    """A bed at eps = 0.36 (bcc lattice, 4 mm spheres) on 2 mm cells, in still water.
+
+    Hard because the unresolved map then puts up to a whole sphere's volume into a cell
+    smaller than it: cells reach alphaSolid > 1 - eps_min and the floor must move the excess
+    to neighbours (its redistribution must neither lose volume nor leave eps < eps_min),
+    while Ksl of cells inside the bed is huge (Gidaspow's Ergun branch at eps 0.3, 5e5
+    kg m^-3 s^-1): the pressure must stay hydrostatic and the bed at rest.
+    """
+    from coupling.coupled_driver import CoupledRun
+    from dem.output import read_particle_file
+
+    d, cell = 4e-3, 2e-3
+    r = 0.5 * d
+    a = 2.0 * d / math.sqrt(3.0) * 1.02  # bcc cube edge (touching at 1.0), opened by 2 %
+    n, layers = 3, 4
+    width_x, width_y = (n - 0.5) * a + d, n * a  # walls in x, periodic in y
+    bodies = []
+    for k in range(layers):
+        for j in range(n):
+            for i in range(n):
+                corner = np.array([r + i * a, (j + 0.25) * a, r + k * a])
+                for p in (corner, corner + 0.5 * a):
+                    bodies.append({"position": [float(x) for x in p], "diameter": d})
+    top = r + (layers - 0.5) * a + r
+    eps_bulk = 1.0 - 2.0 * math.pi / 6.0 * d**3 / a**3  # bcc: two spheres per cube
+    assert eps_bulk == pytest.approx(0.359, abs=0.001)
+    scene = box_scene(
+        "compacted_bed",
+        (width_x, width_y, top + 3 * d),
+        bodies,
+        material={"density": 2650.0, "youngs_modulus": 5e7, "restitution": 0.3},
+        fluid={"density": 1000.0, "viscosity": 1e-3, "drag_law": "gidaspow"},
+        coupled={
+            "cell_size": cell,
+            "fluid_dt": 2.5e-4,
+            "fluid_steps_per_macro": 1,
+            "free_surface": False,
+            "void_fraction": "divided",
+        },
+        end=0.05,
+        output=0.01,
+        periodic_y=True,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CouplingWarning)  # size ratio 0.5: warned, by design
+        run = CoupledRun(scene, tmp_path / "run", vtk=False)
+        h5 = run.run()
+    part = read_particle_file(h5)
+    speed = np.linalg.norm(part.velocity, axis=2)
+    assert np.isfinite(speed).all()
+    # the bcc layers fall 2 % of a cube edge onto each other and rattle; measured max speed
+    # 74, 62, 53, 41, 42 mm/s at 10-50 ms (decaying), median 30 -> 2 mm/s: no blow-up
+    fastest = speed[1:].max(axis=1)
+    assert fastest.max() < 0.1
+    assert fastest[-1] < 0.7 * fastest[0]
+    assert np.median(speed[-1]) < 0.005
+    summary = json.loads((tmp_path / "run" / "timings.json").read_text())
+    assert max(s["max_alpha_solid"] for s in summary["steps"]) <= 0.7 + 1e-9
+    # known weakness: single sub-particle cells carry interstitial |U| of 0.45 m/s at 10 ms,
+    # decaying to 0.23 m/s at 50 ms (mean |U| 22 -> 8 mm/s): bounded, not physical
+    assert finite_fluid(tmp_path / "run" / "fluid") < 1.0
+
+
+@pytest.mark.openfoam
+def test_particle_crossing_the_free_surface_at_speed(tmp_path, solver_built):
+    """A 5 mm glass sphere hits the free surface at 2 m/s (4.2 x its terminal velocity).
+
+    Hard because within one macro step the sphere goes from air (beta of air, no buoyancy)
+    to water: the mixture density and viscosity it sees jump by 1000 and 60, beta by about
+    100, and the fluid receives a Ksl that brakes a 2 m/s body inside one interface cell,
+    where the VOF alpha and the eps source of continuity meet. The sphere must slow toward
+    its water terminal velocity (0.47 m/s) without a rebound or NaN, and the water stay calm
+    (no velocity above the impact speed).
+    """
+    from coupling.coupled_driver import CoupledRun
+    from dem.output import read_particle_file
+
+    v0 = 2.0
+    scene = box_scene(
+        "surface_impact",
+        (0.1, 0.04, 0.2),
+        [{"position": [0.05, 0.02, 0.16], "velocity": [0.0, 0.0, -v0], "diameter": 0.005}],
+        material={"density": 2500.0, "youngs_modulus": 1e7, "restitution": 0.5},
+        fluid={
+            "density": 1000.0,
+            "viscosity": 1e-3,
+            "drag_law": "schiller_naumann",
+            "water_level": 0.12,
+        },
+        coupled={
+            "cell_size": 0.01,
+            "fluid_dt": 5e-4,
+            "fluid_steps_per_macro": 2,
+            "free_surface": True,
+            "void_fraction": "kernel",
+            "kernel_width": 0.02,
+        },
+        end=0.06,
+        output=0.005,
+        periodic_y=True,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CouplingWarning)
+        h5 = CoupledRun(scene, tmp_path / "run", vtk=False).run()
+    part = read_particle_file(h5)
+    vz = part.velocity[:, 0, 2]
+    z = part.position[:, 0, 2]
+    assert np.isfinite(vz).all()
+    assert z[-1] < 0.12 - 0.03  # well under the surface
+    w = newton_terminal_velocity(0.005, 2500.0, 1000.0, 1e-3)
+    assert w == pytest.approx(0.472, abs=0.001)
+    under = z < 0.12 - 0.01
+    assert (vz < 0).all()  # no rebound
+    assert -vz[-1] < 0.8 * v0 and -vz[-1] > 0.8 * w  # braked toward w
+    assert np.all(np.diff(-vz[under]) < 0.05)  # decelerates monotonically in water
+    assert finite_fluid(tmp_path / "run" / "fluid") < v0
+
+
+@pytest.mark.openfoam
+def test_particle_leaving_the_fluid_domain_stops_with_a_clear_message(tmp_path, solver_built):
+    """A sphere thrown up through the lid of the box leaves the fluid mesh.
+
+    Hard because the fluid mesh ends there: the void fraction map has no cell for it and the
+    interpolation none to read, so the run must stop with an error that names the body and
+    the time (and the scene option), not index outside the grid or hang; the solver must be
+    stopped (no orphan process) and the run marked failed.
+    """
+    from coupling.coupled_driver import CoupledRun
+    from coupling.dem_driver import DomainLeft
+
+    scene = box_scene(
+        "leaving",
+        (0.1, 0.04, 0.1),
+        [
+            {"position": [0.05, 0.02, 0.05], "velocity": [0.0, 0.0, 0.0], "diameter": 0.005},
+            {"position": [0.03, 0.02, 0.08], "velocity": [0.0, 0.0, 3.0], "diameter": 0.005},
+        ],
+        material={"density": 2500.0, "youngs_modulus": 1e7, "restitution": 0.5},
+        fluid={"density": 1.2, "viscosity": 1.8e-5, "drag_law": "schiller_naumann"},
+        coupled={
+            "cell_size": 0.01,
+            "fluid_dt": 5e-4,
+            "fluid_steps_per_macro": 2,
+            "free_surface": False,
+            "void_fraction": "divided",
+        },
+        end=0.05,
+        output=0.01,
+        periodic_y=True,
+    )
+    run = CoupledRun(scene, tmp_path / "run", vtk=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CouplingWarning)
+        with pytest.raises(DomainLeft, match=r"left the domain.*first ids \[1\]"):
+            run.run()
+    assert run.solver.returncode is not None
+    with pytest.raises(ProcessLookupError):
+        os.killpg(run.solver.pid, 0)
+    marker = json.loads((tmp_path / "run" / "gravelfoam-run.json").read_text())
+    assert marker["status"] == "failed"
