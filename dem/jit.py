@@ -8,6 +8,8 @@ kernel that inlines a function from another file (every wall and pair loop inlin
 :func:`dem.contact.contact_force`) would keep stale machine code after that other file
 changed. The cache therefore lives in a folder named by a hash of the whole ``dem`` source
 tree: any change to any DEM file starts a fresh cache.
+
+It also picks Numba's threading layer (see below).
 """
 
 import hashlib
@@ -37,6 +39,13 @@ def _cache_dir():
 
 
 numba.config.CACHE_DIR = _cache_dir()
+
+# Threading layer: with TBB (numba's first choice when present) a prange over two equal-work
+# chunks ran on one thread (2 threads: 260 ns per particle-step, as slow as 1); OpenMP runs
+# both (125 ns). Prefer OpenMP, keep the others as fallbacks; an explicit
+# NUMBA_THREADING_LAYER in the environment still wins.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
 
 _COMMON = {
     "cache": True,
