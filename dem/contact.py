@@ -26,6 +26,31 @@ from dem.jit import kernel, parallel_kernel
 
 
 @kernel
+def advance_spring(sx, sy, sz, nx, ny, nz, tvx, tvy, tvz, dt):
+    """Tangential spring of one contact, one step on: rotated onto the current tangent plane
+    (its length kept), then stretched by the tangential relative velocity times dt.
+
+    Returns
+    -------
+    tuple of float
+        The new spring displacement (m), world frame.
+    """
+    sn = sx * nx + sy * ny + sz * nz
+    if sn != 0.0:
+        s_old2 = sx * sx + sy * sy + sz * sz
+        sx -= sn * nx
+        sy -= sn * ny
+        sz -= sn * nz
+        s_new2 = s_old2 - sn * sn
+        if s_new2 > 0.0:
+            scale = math.sqrt(s_old2 / s_new2)
+            sx *= scale
+            sy *= scale
+            sz *= scale
+    return sx + tvx * dt, sy + tvy * dt, sz + tvz * dt
+
+
+@kernel
 def contact_force(
     delta, nx, ny, nz, vx, vy, vz, wx, wy, wz, r_eff, m_eff, i_roll, mu, law, dt, hist, p
 ):
@@ -85,21 +110,7 @@ def contact_force(
     sx = hist[p, 0]
     sy = hist[p, 1]
     sz = hist[p, 2]
-    sn = sx * nx + sy * ny + sz * nz
-    if sn != 0.0:
-        s_old2 = sx * sx + sy * sy + sz * sz
-        sx -= sn * nx
-        sy -= sn * ny
-        sz -= sn * nz
-        s_new2 = s_old2 - sn * sn
-        if s_new2 > 0.0:
-            scale = math.sqrt(s_old2 / s_new2)
-            sx *= scale
-            sy *= scale
-            sz *= scale
-    sx += tvx * dt
-    sy += tvy * dt
-    sz += tvz * dt
+    sx, sy, sz = advance_spring(sx, sy, sz, nx, ny, nz, tvx, tvy, tvz, dt)
     ftx = k_t * sx + c_t * tvx
     fty = k_t * sy + c_t * tvy
     ftz = k_t * sz + c_t * tvz
@@ -204,21 +215,7 @@ def sliding_contact(delta, nx, ny, nz, vx, vy, vz, r_eff, m_eff, mu, law, dt, sx
     tvx = vx - vn * nx
     tvy = vy - vn * ny
     tvz = vz - vn * nz
-    sn = sx * nx + sy * ny + sz * nz
-    if sn != 0.0:
-        s_old2 = sx * sx + sy * sy + sz * sz
-        sx -= sn * nx
-        sy -= sn * ny
-        sz -= sn * nz
-        s_new2 = s_old2 - sn * sn
-        if s_new2 > 0.0:
-            scale = math.sqrt(s_old2 / s_new2)
-            sx *= scale
-            sy *= scale
-            sz *= scale
-    sx += tvx * dt
-    sy += tvy * dt
-    sz += tvz * dt
+    sx, sy, sz = advance_spring(sx, sy, sz, nx, ny, nz, tvx, tvy, tvz, dt)
     ftx = k_t * sx + c_t * tvx
     fty = k_t * sy + c_t * tvy
     ftz = k_t * sz + c_t * tvz
