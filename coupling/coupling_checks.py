@@ -100,11 +100,13 @@ class Finding:
     message: str
 
 
-def terminal_velocity(d, rho_s, rho_f, mu, g=9.81, n_iter=60):
+def terminal_velocity(d, rho_s, rho_f, mu, g=9.81, n_iter=100):
     """Isolated-sphere terminal velocity with the Schiller-Naumann drag, m/s.
 
-    Solves ``(rho_s - rho_f) g pi d^3 / 6 = 3 pi mu d w (1 + 0.15 Re^0.687)``,
-    ``Re = rho_f d w / mu`` (Re < 1000), by fixed-point iteration on the correction.
+    Solves the force balance ``Cd Re w = 4/3 |rho_s - rho_f| g d^2 / mu`` with
+    ``Re = rho_f d w / mu`` and Schiller-Naumann's ``Cd Re`` (``Cd = 0.44`` above Re = 1000,
+    :func:`coupling.drag.schiller_naumann_cd_re`), by bisection on w in (0, w_Stokes]
+    (``Cd Re`` grows with Re, so the balance has one root).
 
     Parameters
     ----------
@@ -116,16 +118,20 @@ def terminal_velocity(d, rho_s, rho_f, mu, g=9.81, n_iter=60):
         Fluid dynamic viscosity, Pa s.
     g : float
         Gravity magnitude, m/s^2.
+    n_iter : int
+        Bisection steps.
     """
-    w_stokes = abs(rho_s - rho_f) * g * d * d / (18.0 * mu)
-    w = w_stokes
+    from coupling.drag import schiller_naumann_cd_re
+
+    rhs = 4.0 / 3.0 * abs(rho_s - rho_f) * g * d * d / mu
+    lo, hi = 0.0, rhs / 24.0  # the Stokes speed is an upper bound
     for _ in range(n_iter):
-        re = min(rho_f * d * w / mu, 1000.0)
-        w_new = w_stokes / (1.0 + 0.15 * re**0.687)
-        if abs(w_new - w) <= 1e-14 * w_stokes:
-            return w_new
-        w = 0.5 * (w + w_new)
-    return w
+        w = 0.5 * (lo + hi)
+        if float(schiller_naumann_cd_re(rho_f * d * w / mu)) * w < rhs:
+            lo = w
+        else:
+            hi = w
+    return 0.5 * (lo + hi)
 
 
 def response_time(d, rho_s, rho_f, mu, slip=None, g=9.81):

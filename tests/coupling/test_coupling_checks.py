@@ -28,10 +28,17 @@ def test_terminal_velocity_stokes_limit_and_balance():
     stokes = (rho_s - rho_f) * G * d * d / (18 * mu)
     w = terminal_velocity(d, rho_s, rho_f, mu)
     assert w == pytest.approx(stokes, rel=2e-3) and w < stokes
-    # 5 mm gravel (Re ~ 2000 capped at 1000): the balance still holds at the capped Re
+    # 5 mm gravel: Re ~ 2000, Newton regime (Cd = 0.44): 0.5 rho w^2 Cd pi d^2 / 4 = weight
     d, rho_s = 5e-3, 2650.0
     w = terminal_velocity(d, rho_s, rho_f, mu)
-    re = min(rho_f * d * w / mu, 1000.0)
+    assert rho_f * d * w / mu > 1000.0
+    weight = (rho_s - rho_f) * G * math.pi / 6 * d**3
+    drag = 0.5 * rho_f * w * w * 0.44 * math.pi * d * d / 4
+    assert drag == pytest.approx(weight, rel=1e-9)
+    # and below Re = 1000 the Schiller-Naumann balance (1 mm glass in a viscous liquid, Re ~ 1)
+    d, rho_s, mu = 1e-3, 2500.0, 0.0267
+    w = terminal_velocity(d, rho_s, rho_f, mu)
+    re = rho_f * d * w / mu
     weight = (rho_s - rho_f) * G * math.pi / 6 * d**3
     assert 3 * math.pi * mu * d * w * (1 + 0.15 * re**0.687) == pytest.approx(weight, rel=1e-9)
 
