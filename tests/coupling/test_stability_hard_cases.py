@@ -58,9 +58,9 @@ def box_scene(name, upper, bodies, *, material, fluid, coupled, end, output, per
 def newton_terminal_velocity(d, rho_s, rho_f, mu, g=9.81):
     """Terminal velocity, m/s, with the full Schiller-Naumann curve (Cd = 0.44 above Re 1000).
 
-    Bisection on ``(rho_s - rho_f) g pi d^3 / 6 = Cd(Re) rho_f w^2 pi d^2 / 8``.
-    (:func:`coupling.coupling_checks.terminal_velocity` caps Re at 1000 inside the
-    Stokes correction and gives 1.12 m/s for this sphere instead.)
+    Bisection on ``(rho_s - rho_f) g pi d^3 / 6 = Cd(Re) rho_f w^2 pi d^2 / 8``: an
+    independent check of :func:`coupling.coupling_checks.terminal_velocity` (which capped Re
+    at 1000 and gave 1.12 m/s for this sphere before it was fixed).
     """
     from coupling.drag import schiller_naumann_cd
 
