@@ -1,10 +1,9 @@
 """`make bench`: every benchmark that exists so far, one after the other.
 
 * clump-template accuracy against the number of member spheres (docs/bench/templates.md);
-* DEM speed against LIGGGHTS 3.8 (bench/bench_dem.py, docs/bench/dem_vs_liggghts.md).
-
-The speed-against-error study of the slope scenes (stiffness, time step, clump resolution,
-fluid model, coupling interval) is not written yet.
+* DEM speed against LIGGGHTS 3.8 (bench/bench_dem.py, docs/bench/dem_vs_liggghts.md);
+* speed against error on a mini slope (bench/speed_error.py, docs/bench/speed_error.*;
+  about 25 minutes on 2 cores).
 """
 
 import sys
@@ -13,6 +12,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_dem  # noqa: E402
+import speed_error  # noqa: E402
 
 from dem.shapes import template_table  # noqa: E402
 
@@ -38,7 +38,8 @@ def templates():
 def main():
     """Run all benchmarks."""
     templates()
-    return bench_dem.main([])
+    status = bench_dem.main([])
+    return status or speed_error.main([])
 
 
 if __name__ == "__main__":
