@@ -33,9 +33,8 @@ Decisions written down here:
   it after resolving ``..`` and symlinks.
 * ``[coupled]`` is only allowed (and ``coupled.cell_size`` required) when ``fluid = "coupled"``;
   the cell size may not exceed the smallest domain extent.
-* Shape names come from :data:`dem.shapes.SHAPE_NAMES`. That module pulls in numba, so its
-  literal is read from the source (:func:`shape_names`) unless it is already imported; a
-  local fallback tuple (sphere, gravel1..gravel4) is used only if it cannot be found.
+* Shape names come from :data:`dem.shape_table.SHAPE_NAMES` (the paper's Table 2, a module
+  without Numba, so validation stays fast).
 
 The resolved scene (:func:`scene_to_dict`, :func:`write_resolved_scene`) lists every value,
 defaults included, with explicit bodies written inline (or, beyond 1000 of them, to a CSV file
@@ -44,13 +43,10 @@ beside it), and loads back to an equal Scene.
 
 from __future__ import annotations
 
-import ast
 import csv
 import difflib
-import importlib.util
 import math
 import re
-import sys
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -99,7 +95,6 @@ VOID_FRACTION_METHODS = ("divided", "kernel", "exact")
 LEAVE_ACTIONS = ("stop", "remove", "ignore")
 CSV_REQUIRED_COLUMNS = ("x", "y", "z", "diameter")
 CSV_OPTIONAL_COLUMNS = ("vx", "vy", "vz", "wx", "wy", "wz", "shape")
-_FALLBACK_SHAPE_NAMES = ("sphere", "gravel1", "gravel2", "gravel3", "gravel4")
 _NAME_PATTERN = re.compile(r"[A-Za-z0-9_-]{1,64}")
 _REQUIRED = object()
 
@@ -111,54 +106,18 @@ class SceneError(ValueError):
 
 
 def shape_names() -> tuple[str, ...]:
-    """Return the known particle shape names without importing the DEM.
+    """Return the known particle shape names (:data:`dem.shape_table.SHAPE_NAMES`).
 
-    :mod:`dem.shapes` imports numba and scipy.optimize (over a second), so unless it is
-    already imported its ``SHAPE_NAMES`` literal is read from the module's source with
-    :mod:`ast`; the local fallback ``("sphere", "gravel1", ..., "gravel4")`` is used only
-    when that module or the literal cannot be found.
+    That module holds only the paper's Table 2, so this imports neither Numba nor scipy.
 
     Returns
     -------
     tuple of str
         The shape names, in the DEM's order.
     """
-    module = sys.modules.get("dem.shapes")
-    if module is not None and hasattr(module, "SHAPE_NAMES"):
-        return tuple(module.SHAPE_NAMES)
-    names = _shape_names_from_source()
-    return names if names else _FALLBACK_SHAPE_NAMES
+    from dem.shape_table import SHAPE_NAMES
 
-
-_SHAPE_NAMES_SOURCE = re.compile(
-    r"^SHAPE_NAMES\s*(?::[^=\n]*)?=\s*(\([^)]*\)|\[[^\]]*\])", re.MULTILINE
-)
-
-
-def _shape_names_from_source() -> tuple[str, ...] | None:
-    """``SHAPE_NAMES`` as written in ``dem/shapes.py`` (a literal tuple of str), or None.
-
-    The file is looked for where the import system would find package ``dem`` and, failing
-    that, beside this package (both are top-level packages of the same distribution).
-    """
-    folders = []
-    try:
-        spec = importlib.util.find_spec("dem")
-    except (ImportError, ValueError):
-        spec = None
-    if spec is not None and spec.submodule_search_locations:
-        folders.extend(spec.submodule_search_locations)
-    folders.append(Path(__file__).resolve().parents[1] / "dem")
-    for folder in folders:
-        source = Path(folder) / "shapes.py"
-        try:
-            match = _SHAPE_NAMES_SOURCE.search(source.read_text(encoding="utf-8"))
-            names = ast.literal_eval(match.group(1)) if match else None
-        except (OSError, UnicodeDecodeError, ValueError, SyntaxError):
-            continue
-        if isinstance(names, tuple | list) and names and all(isinstance(n, str) for n in names):
-            return tuple(names)
-    return None
+    return tuple(SHAPE_NAMES)
 
 
 # --------------------------------------------------------------------------- dataclasses

@@ -40,6 +40,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.optimize import minimize
 
+from dem.shape_table import SHAPE_AXES, SHAPE_NAMES  # noqa: F401 (re-exported)
 from dem.union_volume import (
     M_V,
     M_X,
@@ -55,18 +56,6 @@ from dem.union_volume import (
     union_ellipsoid_overlap,
     union_moments,
 )
-
-SHAPE_NAMES: tuple[str, ...] = ("sphere", "gravel1", "gravel2", "gravel3", "gravel4")
-"""Shape names in the order of the paper's Table 2."""
-
-SHAPE_AXES: dict[str, tuple[float, float, float]] = {
-    "sphere": (1.0, 1.0, 1.0),
-    "gravel1": (1.26, 0.98, 0.88),
-    "gravel2": (1.29, 1.06, 0.81),
-    "gravel3": (1.49, 0.89, 0.76),
-    "gravel4": (1.36, 0.99, 0.78),
-}
-"""Axis lengths (a, b, c) relative to the volume-equivalent diameter (Table 2)."""
 
 TARGET_VOLUME = math.pi / 6.0
 """Union volume of every template relative to ``d**3``."""

@@ -177,14 +177,7 @@ def build_bodies(
 
 
 def sphere_template():
-    """The one-sphere template (d = 1): offsets (1, 3), radii (1,), volume, inertia."""
+    """The one-sphere template (d = 1), :func:`dem.shapes.make_template` of ``"sphere"``."""
+    from dem.shapes import make_template
 
-    class _Sphere:
-        name = "sphere"
-        n_spheres = 1
-        sphere_offsets = np.zeros((1, 3))
-        sphere_radii = np.array([0.5])
-        volume = np.pi / 6.0
-        inertia = np.full(3, 0.1 * np.pi / 6.0 * 1.0)  # 2/5 m r^2 = 0.4 (pi/6) (1/4)
-
-    return _Sphere()
+    return make_template("sphere", 1)

@@ -252,6 +252,3 @@ def test_resolved_scene_with_bodies_in_a_csv_file(name, tmp_path):
 def test_shape_names_match_the_dem_without_importing_it():
     shapes = pytest.importorskip("dem.shapes")
     assert shape_names() == tuple(shapes.SHAPE_NAMES)
-    from coupling.config import _shape_names_from_source
-
-    assert _shape_names_from_source() == tuple(shapes.SHAPE_NAMES)
