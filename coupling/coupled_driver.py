@@ -262,6 +262,7 @@ class CoupledRun:
         self._log_lines = []
         self.first_step = 0
         self._waited = 0.0
+        self._map_cache = None  # ((sim, n_steps, n_bodies), CellMap, EpsFloorResult)
         self._last_checkpoint = None  # (macro step, time) of the newest checkpoint written
         self._ck_index = 0
         self._pending = None  # macro step whose checkpoint waits for the fluid's fields
@@ -570,6 +571,12 @@ class CoupledRun:
         if n_cells != vf.grid.n_cells:
             raise RuntimeError(f"mesh has {n_cells} cells, the grid {vf.grid.n_cells}")
         ends = dem_endpoints(case_dir / EXCHANGE_DIR, n_cells)
+        try:
+            return self._run_loop(sim, vf, case_dir, scene_text, ends)
+        finally:  # the solver is gone by now: its wake-up pipes go with the run
+            ends.close(remove_pipes=True)
+
+    def _run_loop(self, sim, vf, case_dir, scene_text, ends):
         h5 = self.out / "particles.h5"
         wall0 = time.monotonic()
         interval = self.scene.run.checkpoint_interval
@@ -699,6 +706,8 @@ class CoupledRun:
             if name not in fields:
                 continue
             arr = fields[name]
+            if np.isfinite(arr).all():  # the usual case: one pass, no per-cell reduction
+                continue
             finite = np.isfinite(arr) if arr.ndim == 1 else np.isfinite(arr).all(axis=1)
             if not finite.all():
                 cells = np.flatnonzero(~finite)
@@ -707,10 +716,12 @@ class CoupledRun:
                 break
         if bad is None:
             bound = self.scene.run.max_speed
-            speed = np.sqrt((fields["U"] ** 2).sum(axis=1))
-            cell = int(np.argmax(speed))
-            if not speed[cell] > bound:
+            u = fields["U"]
+            speed2 = np.einsum("ij,ij->i", u, u)
+            cell = int(np.argmax(speed2))
+            if not speed2[cell] > bound * bound:
                 return
+            speed = np.sqrt(speed2)
             n_fast = int((speed > bound).sum())
             bad = (
                 "U",
@@ -754,19 +765,19 @@ class CoupledRun:
         self._waited = 0.0
         t = clock()
         header, fields = ends.incoming.read_step(n, self.exchange_timeout, peer=solver)
-        rec["exchange_io_s"] = clock() - t
         if abs(header.time - n * self.dt_macro) > 1e-9 * max(1.0, self.dt_macro * n):
             raise RuntimeError(
                 f"fluid step {n} is at t = {header.time}, expected {n * self.dt_macro}"
             )
         self._check_fluid(n, header.time, fields, vf.grid)
+        rec["exchange_io_s"] = clock() - t  # reading and checking the fluid's message
         self._received(n, sim)
 
         t = clock()
         u = fields["U"]
         volume = body_volumes(sim.bodies.diameter)
-        cmap = vf.build_for(sim)
-        eps = vf.fluid_fraction(cmap, volume).eps
+        cmap, floor = self._mapped(sim, vf)
+        eps = floor.eps
         if self.cfg.mode == "resolved":
             ids = sim.bodies.body_id
             fmap, forced = self.resolved.forcing_map(vf, sim)
@@ -788,11 +799,14 @@ class CoupledRun:
             # pipelined: the particle fields of t_n go out first, so the fluid advances
             # [t_n, t_n+1] while the DEM does (the fluid sees the particles one step late)
             ids = sim.bodies.body_id
-            self._send(n, rec, sim, vf, cmap, beta_user[ids], sim.bodies.velocity.copy(), u, ends)
+            self._send(n, rec, sim, vf, beta_user[ids], sim.bodies.velocity.copy(), u, ends)
             t = clock()
             sim.step(self.n_sub)
             rec["dem_s"] = clock() - t
             self.dem._check_domain(sim)  # run.stop_on_leave; the next step maps what is left
+            t = clock()
+            self._mapped(sim, vf)  # the next step's map, built while the fluid still runs
+            rec["mapping_s"] += clock() - t
         else:
             t = clock()
             resolved = self.cfg.mode == "resolved"
@@ -811,26 +825,40 @@ class CoupledRun:
             keep = self.dem._check_domain(sim)  # run.stop_on_leave: the fluid mesh ends there
             if keep is not None:  # bodies were removed: the per-body arrays follow
                 v_mean, w_mean, beta = v_mean[keep], w_mean[keep], beta[keep]
-            self._send(n, rec, sim, vf, None, beta, v_mean, u, ends, w_mean if resolved else None)
+            self._send(n, rec, sim, vf, beta, v_mean, u, ends, w_mean if resolved else None)
         for key in TIMING_KEYS[:-1]:
             self.timings[key] += rec[key]
         self.history.append(rec)
 
-    def _send(self, n, rec, sim, vf, cmap, beta, velocity, u, ends, angular_velocity=None):
+    def _mapped(self, sim, vf):
+        """The cell map of ``sim``'s bodies as they are now and its floored solid fraction.
+
+        Built once per body state: the map a serial step sends at its end is the next step's
+        start map, and a concurrent step sends the map it started with (the bodies have not
+        moved in between), so each macro step builds one map, not two.
+        """
+        state = (sim, sim.n_steps, sim.bodies.n)
+        cached = self._map_cache
+        if cached is not None and cached[0][0] is sim and cached[0][1:] == state[1:]:
+            return cached[1], cached[2]
+        cmap = vf.build_for(sim)
+        volume = body_volumes(sim.bodies.diameter)
+        floor = apply_eps_floor(vf.alpha_solid(cmap, volume), vf.grid, vf.eps_min)
+        self._map_cache = (state, cmap, floor)
+        return cmap, floor
+
+    def _send(self, n, rec, sim, vf, beta, velocity, u, ends, angular_velocity=None):
         """Map the bodies of ``sim`` and send exchange message ``n`` (alphaSolid, Us, Ksl).
 
         ``beta`` (B,) and ``velocity`` (B, 3) are per body in ``sim``'s order: the drag
         coefficients the DEM used over the step (kg/s) and the body velocity the fluid's
-        drag relaxes to (m/s); ``cmap`` is the bodies' cell map (built when None); ``u``
-        (C, 3) the fluid velocity the step's drag saw (for the Newton-3 check);
-        ``angular_velocity`` (B, 3), rad/s, the spin resolved forcing holds the fluid at.
+        drag relaxes to (m/s); ``u`` (C, 3) the fluid velocity the step's drag saw (for the
+        Newton-3 check); ``angular_velocity`` (B, 3), rad/s, the spin resolved forcing holds
+        the fluid at.
         """
         clock = time.monotonic
         t = clock()
-        volume = body_volumes(sim.bodies.diameter)
-        if cmap is None:
-            cmap = vf.build_for(sim)
-        floor = apply_eps_floor(vf.alpha_solid(cmap, volume), vf.grid, vf.eps_min)
+        cmap, floor = self._mapped(sim, vf)
         ksl, us = momentum_exchange(cmap, beta, velocity, vf.grid.cell_volume)
         if self.cfg.mode == "resolved":
             # the forcing map's unfloored solid fraction and rigid velocity
@@ -841,9 +869,7 @@ class CoupledRun:
             )
             floor = EpsFloorResult(1.0 - alpha, alpha, 0.0, 0.0, 0)
             self.resolved.sent(velocity, sim.bodies.body_id, angular_velocity)
-        rec["newton3_rel_error"] = self._newton3(cmap, ksl, us, u, beta, velocity, vf)
         rec["mapping_s"] += clock() - t
-        rec["max_alpha_solid"] = float(floor.alpha_solid.max())
 
         t = clock()
         ends.outgoing.write_step(
@@ -854,13 +880,17 @@ class CoupledRun:
             write=self._is_output(n + 1),  # a time folder at each output time
         )
         rec["exchange_io_s"] += clock() - t
+        t = clock()  # the checks after the message: the fluid is already at work
+        rec["newton3_rel_error"] = self._newton3(cmap, ksl, us, u, beta, velocity, vf)
+        rec["max_alpha_solid"] = float(floor.alpha_solid.max())
+        rec["mapping_s"] += clock() - t
 
     @staticmethod
     def _newton3(cmap, ksl, us, u, beta, v_mean, vf):
         """|fluid reaction + particle drag| / |particle drag| (0 when there is no drag)."""
-        reaction = ((ksl * vf.grid.cell_volume)[:, None] * (us - u)).sum(axis=0)
-        drag = (beta[:, None] * (cmap.gather(u) - v_mean)).sum(axis=0)
-        scale = max(float(np.linalg.norm(drag)), float(np.abs(beta[:, None] * v_mean).sum()))
+        reaction = (ksl * vf.grid.cell_volume) @ (us - u)
+        drag = beta @ (cmap.gather(u) - v_mean)
+        scale = max(float(np.linalg.norm(drag)), float(np.abs(beta) @ np.abs(v_mean).sum(axis=1)))
         if scale == 0.0:
             return 0.0
         return float(np.linalg.norm(reaction + drag)) / scale

@@ -5,8 +5,13 @@ Exchange folder ``E`` (default ``<case>/exchange``; the solver reads it from
 (DEM writes, solver reads) and ``E/to_dem`` (solver writes, DEM reads). A message for macro
 step ``n`` in a folder ``F`` is
 
-* ``F/<field>.<n:08d>.bin``: raw little-endian float64 in the cell order of the undecomposed
-  mesh, C order, shape ``(n_cells,)`` for scalars and ``(n_cells, 3)`` for vectors;
+* ``F/fields.bin``: the fields one after another in the order the header lists them, each
+  raw little-endian float64 in the cell order of the undecomposed mesh, C order, shape
+  ``(n_cells,)`` for scalars and ``(n_cells, 3)`` for vectors; the order is the channel's
+  (required fields as listed below, then optional ones). The channel's one data file is
+  rewritten in place by every message (``pwrite``, cut to the message's size): a file made,
+  renamed and deleted per message cost about 60 us here, the bytes of a 4,800-cell vector
+  4 us;
 * ``F/step.<n:08d>.json``, written LAST::
 
       {"step": n, "time": t_n, "end_time": t_n+1, "n_cells": N,
@@ -17,14 +22,24 @@ step ``n`` in a folder ``F`` is
   (before its ``to_dem`` message of that time: once that message is seen, the folder is
   complete).
 
-Every file is written as ``<name>.tmp`` and renamed, so a reader never sees a partial file,
-and since the header comes last, a visible header means the whole message is there. The
-reader polls for the header (every tenth of the time waited so far, at least 1 ms and at
-most 50 ms, so a message is seen at most 10 % + 1 ms after it lands) until a timeout,
-checks the step number (another step present while ``n`` is missing is an out-of-order
-error), checks the field sizes, reads the fields, and deletes the message. While waiting it
-polls the peer process; if the peer died, :class:`~coupling.errors.ExchangePeerDied` quotes
-its log tail.
+The header is written as ``<name>.tmp`` and renamed, after the data, so a visible header
+means the whole message is there. The reader looks for the header until a timeout, checks
+the step number (another step present while ``n`` is missing is an out-of-order error),
+checks the field sizes, reads the fields, and deletes the header: that is its receipt. The
+protocol alternates (each side writes its next message only after reading the peer's
+answer to its last), so the data file is never rewritten while it is read; a writer that
+still finds one of its own headers unread refuses to write (:class:`ExchangeFormatError`).
+While waiting the reader polls the peer process; if the peer died,
+:class:`~coupling.errors.ExchangePeerDied` quotes its log tail.
+
+Wake-up: each channel folder holds a named pipe ``F/wake.fifo``; after renaming a header
+the writer puts one byte into it, and a waiting reader blocks on the pipe instead of
+sleeping, so it sees a message some tens of microseconds after it lands. The pipe is only a
+hint: the header file stays the message, stale bytes cost one extra look, and a reader whose
+pipe cannot be made (or a writer that never signals) falls back to looking every tenth of
+the time waited so far (at least 1 ms, at most 50 ms: at most 10 % + 1 ms late). Both sides
+open the pipe read-write and non-blocking (Linux), so neither open nor write ever blocks
+and the pipe's buffer outlives a peer that has not opened it yet.
 
 Fields: ``to_fluid`` carries ``alphaSolid`` (solid volume fraction, -), ``Us`` (solid
 velocity, m/s) and ``Ksl`` (momentum-exchange coefficient, kg m^-3 s^-1); ``to_dem`` carries
@@ -44,6 +59,8 @@ import json
 import math
 import os
 import re
+import select
+import stat
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -75,6 +92,83 @@ TO_DEM_OPTIONAL_FIELDS: dict[str, int] = {"forceDensity": 3, "solidForcing": 3}
 POLL_FIRST_S = 1e-3
 POLL_MAX_S = 50e-3
 POLL_FRACTION = 0.1
+
+
+#: The wake-up pipe in each channel folder.
+WAKE_PIPE = "wake.fifo"
+
+
+class WakePipe:
+    """The wake-up hint of one channel folder: a named pipe, one byte per message.
+
+    Parameters
+    ----------
+    folder : Path
+        The channel folder; the pipe ``folder/wake.fifo`` is made if missing.
+
+    Attributes
+    ----------
+    fd : int or None
+        The pipe opened read-write and non-blocking, or None when it could not be made or
+        the name is taken by something that is not a pipe (then readers only poll).
+    """
+
+    def __init__(self, folder: Path):
+        self.path = Path(folder) / WAKE_PIPE
+        self.fd = None
+        try:
+            os.mkfifo(self.path, 0o600)
+        except FileExistsError:
+            pass
+        except OSError:
+            return
+        try:
+            if stat.S_ISFIFO(os.lstat(self.path).st_mode):
+                self.fd = os.open(self.path, os.O_RDWR | os.O_NONBLOCK | os.O_CLOEXEC)
+        except OSError:
+            self.fd = None
+
+    def signal(self) -> None:
+        """Wake the reader (a full pipe already holds wakes enough: the byte is dropped)."""
+        if self.fd is not None:
+            try:
+                os.write(self.fd, b"\x01")
+            except OSError:
+                pass
+
+    def wait(self, timeout: float) -> None:
+        """Block until a byte arrives or ``timeout`` s pass, then drain the pipe."""
+        if self.fd is None:
+            time.sleep(timeout)
+            return
+        ready, _, _ = select.select([self.fd], [], [], max(timeout, 0.0))
+        if ready:
+            self.drain()
+
+    def drain(self) -> None:
+        """Read every pending byte (non-blocking)."""
+        if self.fd is None:
+            return
+        try:
+            while os.read(self.fd, 4096):
+                pass
+        except OSError:  # BlockingIOError once empty
+            pass
+
+    def close(self, remove: bool = False) -> None:
+        """Close the pipe; with ``remove``, delete it too (the peer's open end keeps working)."""
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+        if remove:
+            try:
+                if stat.S_ISFIFO(os.lstat(self.path).st_mode):
+                    os.unlink(self.path)
+            except OSError:
+                pass
+
+    def __del__(self):
+        self.close()
 
 
 def poll_interval(waited):
@@ -169,9 +263,8 @@ def step_header_name(step: int) -> str:
     return f"step.{step:08d}.json"
 
 
-def field_file_name(name: str, step: int) -> str:
-    """Return the data file name of field ``name`` at macro step ``step``."""
-    return f"{name}.{step:08d}.bin"
+#: The data file of a channel, rewritten in place by each message.
+DATA_FILE = "fields.bin"
 
 
 def validate_field_name(name: str) -> str:
@@ -187,6 +280,20 @@ def _write_atomic(path: Path, data: bytes | memoryview) -> None:
     with open(tmp, "wb") as fh:
         fh.write(data)
     os.replace(tmp, path)
+
+
+def _write_in_place(path: Path, chunks: list[memoryview]) -> None:
+    """Write ``chunks`` one after another over the start of ``path``, cut to their size."""
+    size = sum(c.nbytes for c in chunks)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    try:
+        written = os.pwritev(fd, chunks, 0)
+        if written != size:
+            raise OSError(f"{path}: wrote {written} of {size} bytes")
+        if os.fstat(fd).st_size != size:
+            os.ftruncate(fd, size)
+    finally:
+        os.close(fd)
 
 
 def exchange_dir_for_case(case_dir: Path, exchange_dir: str | Path | None = None) -> Path:
@@ -244,6 +351,11 @@ class ExchangeChannel:
         self.required = {validate_field_name(k): int(v) for k, v in required.items()}
         self.optional = {validate_field_name(k): int(v) for k, v in (optional or {}).items()}
         self.with_end_time = with_end_time
+        self.wake = WakePipe(self.folder)
+
+    def close(self, remove_pipe: bool = False) -> None:
+        """Close the wake-up pipe (and delete it with ``remove_pipe``, at the end of a run)."""
+        self.wake.close(remove=remove_pipe)
 
     # -------------------------------------------------------------------- writing
 
@@ -264,7 +376,7 @@ class ExchangeChannel:
         command: str = "advance",
         write: bool = False,
     ) -> StepHeader:
-        """Write the message of macro step ``step``: the field files, then the header.
+        """Write the message of macro step ``step``: the data file, then the header.
 
         Parameters
         ----------
@@ -303,19 +415,33 @@ class ExchangeChannel:
             if missing:
                 raise ExchangeFormatError(f"step {step}: missing fields {missing}")
         shapes: dict[str, list[int]] = {}
-        for name, values in fields.items():
-            shape = self._shape(validate_field_name(name))
-            arr = np.ascontiguousarray(values, dtype=_FLOAT)
+        chunks = []
+        for name in fields:
+            self._shape(validate_field_name(name))  # unknown names are refused here
+        for name in (*self.required, *self.optional):  # the channel's order
+            if name not in fields:
+                continue
+            shape = self._shape(name)
+            arr = np.ascontiguousarray(fields[name], dtype=_FLOAT)
             if arr.shape != shape:
                 raise ExchangeFormatError(
                     f"step {step}: field {name!r} has shape {arr.shape}, expected {shape}"
                 )
-            _write_atomic(self.folder / field_file_name(name, step), memoryview(arr).cast("B"))
+            chunks.append(memoryview(arr).cast("B"))
             shapes[name] = list(shape)
+        unread = self.pending_steps()
+        if unread:
+            raise ExchangeFormatError(
+                f"step {step}: step {unread[0]} in {self.folder} is still unread; the data "
+                "file is rewritten in place, so a message cannot be written ahead of the reader"
+            )
+        if chunks:
+            _write_in_place(self.folder / DATA_FILE, chunks)
         end = None if end_time is None else float(end_time)
         header = StepHeader(step, float(time), self.n_cells, shapes, command, end, bool(write))
         payload = json.dumps(header.to_json()).encode()
         _write_atomic(self.folder / step_header_name(step), payload)
+        self.wake.signal()
         return header
 
     # -------------------------------------------------------------------- reading
@@ -357,6 +483,9 @@ class ExchangeChannel:
         start = time.monotonic()
         deadline = start + timeout
         while True:
+            # wakes that came before the header we look for now are spent here: drained
+            # before the look, a wake cannot be lost between the look and the wait
+            self.wake.drain()
             if header.exists():
                 return header
             others = [s for s in self.pending_steps() if s != step]
@@ -371,7 +500,7 @@ class ExchangeChannel:
                     f"no step {step} in {self.folder} within {timeout} s"
                     + ("" if peer is None else f"\n--- peer log ---\n{peer.log_tail(30)}")
                 )
-            time.sleep(min(poll_interval(time.monotonic() - start), remaining))
+            self.wake.wait(min(poll_interval(time.monotonic() - start), remaining))
 
     def read_step(
         self, expected_step: int, timeout: float, peer: Peer | None = None
@@ -416,24 +545,28 @@ class ExchangeChannel:
             if self.with_end_time and header.end_time is None:
                 raise ExchangeFormatError(f"{path}: advance message without end_time")
         fields: dict[str, np.ndarray] = {}
-        files = [path]
+        sizes = []
         for name, shape in header.fields.items():
             expected = list(self._shape(validate_field_name(name)))
             if shape != expected:
                 raise ExchangeFormatError(f"{path}: field {name!r} shape {shape} != {expected}")
-            data_path = self.folder / field_file_name(name, expected_step)
+            sizes.append(math.prod(shape))
+        if sizes:
+            data_path = self.folder / DATA_FILE
             try:
-                arr = np.fromfile(data_path, dtype=_FLOAT)
+                data = np.fromfile(data_path, dtype=_FLOAT)
             except FileNotFoundError as exc:
-                raise ExchangeFormatError(f"{path}: field file {data_path.name} missing") from exc
-            if arr.size != math.prod(shape):
+                raise ExchangeFormatError(f"{path}: data file {data_path.name} missing") from exc
+            if data.size != sum(sizes):
                 raise ExchangeFormatError(
-                    f"{data_path}: {arr.nbytes} bytes, expected {math.prod(shape) * 8}"
+                    f"{data_path}: {data.nbytes} bytes, expected {sum(sizes) * 8} "
+                    f"({', '.join(header.fields)})"
                 )
-            fields[name] = arr.reshape(shape).astype(np.float64, copy=False)
-            files.append(data_path)
-        for f in files:
-            f.unlink(missing_ok=True)
+            offset = 0
+            for (name, shape), size in zip(header.fields.items(), sizes, strict=True):
+                fields[name] = data[offset : offset + size].reshape(shape)
+                offset += size
+        path.unlink(missing_ok=True)  # the receipt: the writer may now rewrite the data
         return header, fields
 
     def clear(self) -> int:
@@ -460,6 +593,11 @@ class ExchangeEndpoints:
 
     outgoing: ExchangeChannel
     incoming: ExchangeChannel
+
+    def close(self, remove_pipes: bool = False) -> None:
+        """Close both channels' wake-up pipes (deleting them with ``remove_pipes``)."""
+        self.outgoing.close(remove_pipes)
+        self.incoming.close(remove_pipes)
 
 
 def to_fluid_channel(exchange_dir: Path, n_cells: int) -> ExchangeChannel:

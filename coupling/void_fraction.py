@@ -73,6 +73,8 @@ from pathlib import Path
 import numpy as np
 from numba import prange
 
+from coupling.cell_index import fold, member_fraction, padded_columns
+from coupling.kernel_map import build_kernel_map
 from dem.jit import kernel, parallel_kernel
 
 #: Mapping methods.
@@ -374,10 +376,11 @@ class CellMap:
         ndarray, shape (n_cells,) or (n_cells, k)
         """
         v = np.ascontiguousarray(values, dtype=np.float64)
-        flat = v.reshape(v.shape[0], -1)
+        flat = padded_columns(v.reshape(v.shape[0], -1))
         out = np.zeros((self.n_cells, flat.shape[1]))
         _scatter(self.body_start, self.cell, self.weight, flat, out)
-        return out.reshape((self.n_cells,) + v.shape[1:])
+        k = math.prod(v.shape[1:])
+        return np.ascontiguousarray(out[:, :k]).reshape((self.n_cells,) + v.shape[1:])
 
     def gather(self, field):
         """Body averages ``sum_c w_bc field_c`` (the transpose of :meth:`scatter`).
@@ -391,12 +394,13 @@ class CellMap:
         ndarray, shape (B,) or (B, k)
         """
         f = np.ascontiguousarray(field, dtype=np.float64)
-        flat = f.reshape(f.shape[0], -1)
-        if flat.shape[0] != self.n_cells:
-            raise ValueError(f"field has {flat.shape[0]} cells, the map {self.n_cells}")
+        if f.shape[0] != self.n_cells:
+            raise ValueError(f"field has {f.shape[0]} cells, the map {self.n_cells}")
+        flat = padded_columns(f.reshape(f.shape[0], -1))
         out = np.empty((self.n_bodies, flat.shape[1]))
         _gather(self.body_start, self.cell, self.weight, flat, out)
-        return out.reshape((self.n_bodies,) + f.shape[1:])
+        k = math.prod(f.shape[1:])
+        return np.ascontiguousarray(out[:, :k]).reshape((self.n_bodies,) + f.shape[1:])
 
     def row_sums(self):
         """Sum of each body's weights, shape (B,) (1 up to round-off)."""
@@ -430,28 +434,6 @@ def _gather(body_start, cell, weight, field, out):
 
 
 # --------------------------------------------------------------------------- helpers
-
-
-@kernel
-def _fold(i, n, periodic):
-    """Index i of an axis of n cells folded into [0, n): wrapped or mirrored at walls."""
-    if 0 <= i < n:
-        return i
-    if periodic:
-        return i % n
-    m = i % (2 * n)
-    if m < n:
-        return m
-    return 2 * n - 1 - m
-
-
-@kernel
-def _member_fraction(sph_first, radius, s, b):
-    """Share of body b's volume carried by its member sphere s."""
-    total = 0.0
-    for t in range(sph_first[b], sph_first[b + 1]):
-        total += radius[t] ** 3
-    return radius[s] ** 3 / total
 
 
 # --------------------------------------------------------------------------- divided
@@ -522,7 +504,7 @@ def _divided_fill(
         loc = np.empty((3, q.shape[0]), dtype=np.int64)
         for s in range(c * _CHUNK, min(n_s, (c + 1) * _CHUNK)):
             r = radius[s]
-            share = _member_fraction(sph_first, radius, s, sph_body[s])
+            share = member_fraction(sph_first, radius, s, sph_body[s])
             ix0, nx = _local_cells(sph_pos[s, 0], r, q, origin, h, inv_h, 0, loc[0])
             iy0, ny = _local_cells(sph_pos[s, 1], r, q, origin, h, inv_h, 1, loc[1])
             iz0, nz = _local_cells(sph_pos[s, 2], r, q, origin, h, inv_h, 2, loc[2])
@@ -533,9 +515,9 @@ def _divided_fill(
                     i = e % nx
                     j = (e // nx) % ny
                     k = e // (nx * ny)
-                    gi = _fold(i + ix0, shape[0], periodic[0])
-                    gj = _fold(j + iy0, shape[1], periodic[1])
-                    gk = _fold(k + iz0, shape[2], periodic[2])
+                    gi = fold(i + ix0, shape[0], periodic[0])
+                    gj = fold(j + iy0, shape[1], periodic[1])
+                    gk = fold(k + iz0, shape[2], periodic[2])
                     cell[row + e] = (gk * shape[1] + gj) * shape[0] + gi
                     weight[row + e] = 0.0
                 if nbox == 1:
@@ -551,75 +533,14 @@ def _divided_fill(
                     i = loc[0, perm[0, p]]
                     j = loc[1, perm[1, p]]
                     k = loc[2, perm[2, p]]
-                    gi = _fold(i + ix0, shape[0], periodic[0])
-                    gj = _fold(j + iy0, shape[1], periodic[1])
-                    gk = _fold(k + iz0, shape[2], periodic[2])
+                    gi = fold(i + ix0, shape[0], periodic[0])
+                    gj = fold(j + iy0, shape[1], periodic[1])
+                    gk = fold(k + iz0, shape[2], periodic[2])
                     cell[row + p] = (gk * shape[1] + gj) * shape[0] + gi
                     weight[row + p] = share / n_p
 
 
 # --------------------------------------------------------------------------- kernel
-
-
-@kernel
-def _biweight_cdf(u):
-    """Primitive of the unit biweight 15/16 (1 - u^2)^2 from -1, for u clipped to [-1, 1]."""
-    if u <= -1.0:
-        return 0.0
-    if u >= 1.0:
-        return 1.0
-    u2 = u * u
-    return 0.5 + 0.9375 * u * (1.0 - u2 * (2.0 / 3.0) + u2 * u2 * 0.2)
-
-
-@kernel
-def _kernel_range(x, a, origin, h, ax):
-    lo = int(math.floor((x - a - origin[ax]) / h[ax]))
-    hi = int(math.floor((x + a - origin[ax]) / h[ax]))
-    return lo, hi
-
-
-@kernel
-def _axis_weight(x, a, origin, h, ax, i):
-    """Kernel mass (1-D) in cell i along axis ax for a particle at x."""
-    lo = origin[ax] + i * h[ax]
-    return _biweight_cdf((lo + h[ax] - x) / a) - _biweight_cdf((lo - x) / a)
-
-
-@parallel_kernel
-def _kernel_count(sph_pos, a, origin, h, counts):
-    for s in prange(sph_pos.shape[0]):
-        n = 1
-        for ax in range(3):
-            lo, hi = _kernel_range(sph_pos[s, ax], a, origin, h, ax)
-            n *= hi - lo + 1
-        counts[s] = n
-
-
-@parallel_kernel
-def _kernel_fill(
-    sph_pos, radius, sph_first, sph_body, a, origin, h, shape, periodic, start, cell, weight
-):
-    for s in prange(sph_pos.shape[0]):
-        share = _member_fraction(sph_first, radius, s, sph_body[s])
-        x = sph_pos[s, 0]
-        y = sph_pos[s, 1]
-        z = sph_pos[s, 2]
-        ix0, ix1 = _kernel_range(x, a, origin, h, 0)
-        iy0, iy1 = _kernel_range(y, a, origin, h, 1)
-        iz0, iz1 = _kernel_range(z, a, origin, h, 2)
-        e = start[s]
-        for k in range(iz0, iz1 + 1):
-            wz = _axis_weight(z, a, origin, h, 2, k) * share
-            gk = _fold(k, shape[2], periodic[2])
-            for j in range(iy0, iy1 + 1):
-                wyz = _axis_weight(y, a, origin, h, 1, j) * wz
-                gj = _fold(j, shape[1], periodic[1])
-                for i in range(ix0, ix1 + 1):
-                    gi = _fold(i, shape[0], periodic[0])
-                    cell[e] = (gk * shape[1] + gj) * shape[0] + gi
-                    weight[e] = _axis_weight(x, a, origin, h, 0, i) * wyz
-                    e += 1
 
 
 # --------------------------------------------------------------------------- exact
@@ -736,9 +657,9 @@ def _exact_fill(
                                             hits += 1
                                             break
                         frac = hits * inv_n3
-                    gi = _fold(i, shape[0], periodic[0])
-                    gj = _fold(j, shape[1], periodic[1])
-                    gk = _fold(k, shape[2], periodic[2])
+                    gi = fold(i, shape[0], periodic[0])
+                    gj = fold(j, shape[1], periodic[1])
+                    gk = fold(k, shape[2], periodic[2])
                     cell[e] = (gk * shape[1] + gj) * shape[0] + gi
                     weight[e] = frac
                     if frac == 1.0:
@@ -761,7 +682,7 @@ def _exact_fill(
             home = -1
             for ax in range(3):
                 i = int(math.floor((sph_pos[s0, ax] - origin[ax]) / h[ax]))
-                i = _fold(i, shape[ax], periodic[ax])
+                i = fold(i, shape[ax], periodic[ax])
                 home = i if ax == 0 else home + i * (shape[0] if ax == 1 else shape[0] * shape[1])
             found = False
             for q in range(start[b], e):
@@ -815,7 +736,8 @@ class VoidFraction:
         self.last_sampled = None
 
     def build(self, sph_pos, radius, sph_first, body_volume=None):
-        """The :class:`CellMap` of bodies made of member spheres.
+        """The map of bodies made of member spheres (a :class:`CellMap`; for ``"kernel"`` a
+        :class:`coupling.kernel_map.KernelCellMap`, the same weights in product form).
 
         Parameters
         ----------
@@ -868,47 +790,30 @@ class VoidFraction:
             if empty.size:
                 raise ValueError(f"body {int(empty[0])} touches no cell (outside the mesh?)")
             return CellMap(start, cell, weight, g.n_cells)
+        if self.method == "kernel":
+            return build_kernel_map(pos, rad, first, 0.5 * self.kernel_width, g)
         counts = np.empty(pos.shape[0], dtype=np.int64)
-        if self.method == "divided":
-            _divided_count(pos, rad, g.origin, 1.0 / g.spacing, self.perm.shape[1], counts)
-        else:
-            _kernel_count(pos, 0.5 * self.kernel_width, g.origin, g.spacing, counts)
+        _divided_count(pos, rad, g.origin, 1.0 / g.spacing, self.perm.shape[1], counts)
         start = np.zeros(pos.shape[0] + 1, dtype=np.int64)
         np.cumsum(counts, out=start[1:])
         cell = np.empty(start[-1], dtype=np.int64)
         weight = np.empty(start[-1])
-        if self.method == "divided":
-            _divided_fill(
-                pos,
-                rad,
-                first,
-                body,
-                self.quantiles,
-                self.perm,
-                g.origin,
-                g.spacing,
-                1.0 / g.spacing,
-                g.shape,
-                per,
-                start,
-                cell,
-                weight,
-            )
-        else:
-            _kernel_fill(
-                pos,
-                rad,
-                first,
-                body,
-                0.5 * self.kernel_width,
-                g.origin,
-                g.spacing,
-                g.shape,
-                per,
-                start,
-                cell,
-                weight,
-            )
+        _divided_fill(
+            pos,
+            rad,
+            first,
+            body,
+            self.quantiles,
+            self.perm,
+            g.origin,
+            g.spacing,
+            1.0 / g.spacing,
+            g.shape,
+            per,
+            start,
+            cell,
+            weight,
+        )
         return CellMap(np.ascontiguousarray(start[first]), cell, weight, g.n_cells)
 
     def build_for(self, sim):

@@ -25,10 +25,10 @@ from coupling.errors import (
     ExchangeTimeout,
 )
 from coupling.exchange import (
+    DATA_FILE,
     ExchangeChannel,
     dem_endpoints,
     exchange_dir_for_case,
-    field_file_name,
     fluid_endpoints,
     step_header_name,
     to_dem_channel,
@@ -97,14 +97,20 @@ def test_round_trip_to_fluid_and_files_on_disk(tmp_path):
         "fields": {"alphaSolid": [50], "Us": [50, 3], "Ksl": [50]},
         "command": "advance",
     }
-    raw = (tmp_path / "to_fluid" / "Us.00000003.bin").read_bytes()
-    assert len(raw) == 50 * 3 * 8
-    np.testing.assert_array_equal(np.frombuffer(raw, "<f8").reshape(50, 3), fields["Us"])
+    # one data file, the fields in the header's (the channel's) order
+    raw = np.frombuffer((tmp_path / "to_fluid" / DATA_FILE).read_bytes(), "<f8")
+    assert raw.size == 50 * 5
+    np.testing.assert_array_equal(raw[:50], fields["alphaSolid"])
+    np.testing.assert_array_equal(raw[50:200].reshape(50, 3), fields["Us"])
+    np.testing.assert_array_equal(raw[200:], fields["Ksl"])
     header, got = ch.read_step(3, timeout=1.0)
     assert (header.step, header.time, header.end_time, header.command) == (3, 0.3, 0.4, "advance")
     for name, values in fields.items():
         np.testing.assert_array_equal(got[name], values)
-    assert list((tmp_path / "to_fluid").iterdir()) == []
+    # the header is gone (the receipt); the data file stays for the next message
+    assert sorted(p.name for p in (tmp_path / "to_fluid").iterdir()) == [DATA_FILE, "wake.fifo"]
+    with pytest.raises(ExchangeTimeout):
+        ch.read_step(3, timeout=0.05)
 
 
 def test_round_trip_to_dem_with_optional_force_density(tmp_path):
@@ -113,7 +119,7 @@ def test_round_trip_to_dem_with_optional_force_density(tmp_path):
     fields = _to_dem_fields(20)
     fields["forceDensity"] = np.full((20, 3), -9810.0)
     fluid.outgoing.write_step(0, 0.0, fields)
-    assert (tmp_path / "to_dem" / "alpha.water.00000000.bin").is_file()
+    assert (tmp_path / "to_dem" / DATA_FILE).stat().st_size == 20 * 11 * 8
     header, got = dem.incoming.read_step(0, timeout=1.0)
     assert header.end_time is None and "end_time" not in header.to_json()
     assert set(got) == {"U", "p", "gradp", "alpha.water", "forceDensity"}
@@ -184,14 +190,34 @@ def test_size_mismatches_are_reported(tmp_path):
     ch = to_fluid_channel(tmp_path, 10)
     ch.write_step(0, 0.0, _to_fluid_fields(10), end_time=0.1)
     folder = tmp_path / "to_fluid"
-    data = folder / field_file_name("Ksl", 0)
+    data = folder / DATA_FILE
     data.write_bytes(data.read_bytes()[:-8])
-    with pytest.raises(ExchangeFormatError, match="72 bytes, expected 80"):
+    with pytest.raises(ExchangeFormatError, match="392 bytes, expected 400"):
         ch.read_step(0, timeout=1.0)
     other = to_fluid_channel(tmp_path / "b", 11)
     to_fluid_channel(tmp_path / "b", 10).write_step(0, 0.0, _to_fluid_fields(10), end_time=0.1)
     with pytest.raises(ExchangeFormatError, match="n_cells 10 differs"):
         other.read_step(0, timeout=1.0)
+
+
+def test_writing_ahead_of_the_reader_is_refused(tmp_path):
+    """The data file is rewritten in place: a second message before the first is read
+    would overwrite it, so the writer refuses while one of its headers is unread."""
+    ch = to_fluid_channel(tmp_path, 10)
+    first = _to_fluid_fields(10, seed=1)
+    ch.write_step(0, 0.0, first, end_time=0.1)
+    with pytest.raises(ExchangeFormatError, match="step 0 .* is still unread"):
+        ch.write_step(1, 0.1, _to_fluid_fields(10, seed=2), end_time=0.2)
+    _, got = ch.read_step(0, timeout=1.0)
+    np.testing.assert_array_equal(got["Us"], first["Us"])  # untouched by the refused write
+    second = _to_fluid_fields(10, seed=2)
+    ch.write_step(1, 0.1, second, end_time=0.2)
+    _, got = ch.read_step(1, timeout=1.0)
+    np.testing.assert_array_equal(got["Ksl"], second["Ksl"])
+    # a shorter message (stop: no fields) leaves the data file alone
+    ch.write_step(2, 0.2, {}, command="stop")
+    header, got = ch.read_step(2, timeout=1.0)
+    assert header.command == "stop" and got == {}
 
 
 def test_header_is_renamed_last_and_nothing_partial_is_visible(tmp_path, monkeypatch):
@@ -206,10 +232,8 @@ def test_header_is_renamed_last_and_nothing_partial_is_visible(tmp_path, monkeyp
     monkeypatch.setattr(exchange.os, "replace", recording_replace)
     to_fluid_channel(tmp_path, 10).write_step(1, 0.1, _to_fluid_fields(10), end_time=0.2)
     names = [name for name, _ in renamed]
-    assert names[-1] == "step.00000001.json"
-    assert sorted(names[:-1]) == ["Ksl.00000001.bin", "Us.00000001.bin", "alphaSolid.00000001.bin"]
-    for name, visible in renamed[:-1]:
-        assert "step.00000001.json" not in visible, name
+    assert names == ["step.00000001.json"]  # the data is written in place before it
+    assert DATA_FILE in renamed[-1][1]
     assert not any(n.endswith(".tmp") for n in renamed[-1][1])
 
 
@@ -217,10 +241,13 @@ def test_concurrent_writer_never_shows_partial_messages(tmp_path):
     n_cells, n_steps = 200_000, 12
     peer = PopenPeer(
         f"""
+        import time
         import numpy as np
         from coupling.exchange import to_dem_channel
         ch = to_dem_channel({str(tmp_path)!r}, {n_cells})
         for step in range({n_steps}):
+            while ch.pending_steps():  # the protocol alternates: wait for the receipt
+                time.sleep(1e-4)
             v = float(step)
             ch.write_step(step, 0.1 * step, {{
                 "U": np.full(({n_cells}, 3), v), "p": np.full({n_cells}, v),
@@ -357,3 +384,67 @@ def test_poll_interval_keeps_the_oversleep_within_a_tenth_of_the_wait():
         t += poll_interval(t)
         n += 1
     assert t - 0.02 <= 0.1 * 0.02 + POLL_FIRST_S and 10 <= n <= 25
+
+
+def _latency_of_a_late_message(ch, writer, delay, step):
+    """Seconds from the start of a write ``delay`` s after the reader began to the read."""
+    import threading
+
+    started = {}
+
+    def write():
+        time.sleep(delay)
+        started["t"] = time.monotonic()
+        writer(step)
+
+    thread = threading.Thread(target=write)
+    thread.start()
+    ch.read_step(step, timeout=10.0)
+    done = time.monotonic()
+    thread.join()
+    return done - started["t"]
+
+
+def test_wake_pipe_lets_the_reader_see_a_message_at_once(tmp_path):
+    """A message landing after 0.2 s of waiting: seen within 2 ms through the pipe (the
+    polling fallback looks only every 20 ms by then), and without the pipe still seen."""
+    n = 10
+    out = to_fluid_channel(tmp_path, n)
+    ch = to_fluid_channel(tmp_path, n)
+    assert ch.wake.fd is not None and (tmp_path / "to_fluid" / "wake.fifo").is_fifo()
+    fields = _to_fluid_fields(n)
+
+    def writer(step):
+        out.write_step(step, 0.1 * step, fields, end_time=0.1 * step + 0.1)
+
+    lat = [_latency_of_a_late_message(ch, writer, 0.2, k) for k in range(5)]
+    assert np.median(lat) < 2e-3, lat
+
+    # stale wakes (a message read without waiting) do not make a later wait return early
+    writer(5)
+    ch.read_step(5, timeout=1.0)
+    t0 = time.monotonic()
+    with pytest.raises(ExchangeTimeout):
+        ch.read_step(6, timeout=0.3)
+    assert time.monotonic() - t0 >= 0.3
+
+    # no pipe (the name taken by a plain file): the reader falls back to polling
+    other = tmp_path / "plain"
+    (other / "to_fluid").mkdir(parents=True)
+    (other / "to_fluid" / "wake.fifo").write_text("not a pipe")
+    plain = to_fluid_channel(other, n)
+    assert plain.wake.fd is None
+    plain_out = to_fluid_channel(other, n)
+
+    def plain_writer(step):
+        plain_out.write_step(step, 0.0, fields, end_time=0.1)
+
+    late = _latency_of_a_late_message(plain, plain_writer, 0.2, 0)
+    assert late < 0.1 * 0.2 + 5e-3, late
+
+    # the end of a run removes the pipes
+    ends = dem_endpoints(tmp_path / "run", n)
+    pipes = [tmp_path / "run" / side / "wake.fifo" for side in ("to_fluid", "to_dem")]
+    assert all(p.is_fifo() for p in pipes)
+    ends.close(remove_pipes=True)
+    assert not any(p.exists() for p in pipes)

@@ -262,3 +262,80 @@ def test_divided_speed_1e5_spheres():
         best = min(best, time.perf_counter() - t0)
     assert abs(alpha.sum() * grid.cell_volume / vol.sum() - 1) < 1e-12
     assert best < 0.1, f"divided mapping took {best * 1e3:.1f} ms"
+
+
+def _explicit_kernel_entries(pos, r, first, a, grid):
+    """The kernel method's (body_start, cell, weight) built in NumPy from the biweight's
+    primitive: per member sphere the product of three 1-D masses, z-major, folded."""
+
+    def cdf(u):
+        u = np.clip(u, -1.0, 1.0)
+        return 0.5 + 0.9375 * u * (1.0 - u**2 * (2.0 / 3.0) + u**4 * 0.2)
+
+    def fold(i, n, periodic):
+        if periodic:
+            return i % n
+        m = i % (2 * n)
+        return np.where(m < n, m, 2 * n - 1 - m)
+
+    cells, weights, start = [], [], [0]
+    for b in range(len(first) - 1):
+        members = range(first[b], first[b + 1])
+        r3 = sum(r[t] ** 3 for t in members)
+        for s in members:
+            axes = []
+            for ax in range(3):
+                o, h = grid.origin[ax], grid.spacing[ax]
+                lo = math.floor((pos[s, ax] - a - o) / h)
+                hi = math.floor((pos[s, ax] + a - o) / h)
+                i = np.arange(lo, hi + 1)
+                w = cdf((o + (i + 1) * h - pos[s, ax]) / a) - cdf((o + i * h - pos[s, ax]) / a)
+                axes.append((fold(i, grid.shape[ax], grid.periodic[ax]), w))
+            (gx, wx), (gy, wy), (gz, wz) = axes
+            share = r[s] ** 3 / r3
+            for k in range(gz.size):
+                for j in range(gy.size):
+                    cells.extend((gz[k] * grid.shape[1] + gy[j]) * grid.shape[0] + gx)
+                    weights.extend(wx * (wy[j] * (wz[k] * share)))
+        start.append(len(cells))
+    return np.array(start), np.array(cells), np.array(weights)
+
+
+def test_kernel_map_is_the_explicit_entry_list_in_product_form():
+    """Clumps of 1-4 members at walls and across the periodic bounds: the product-form map
+    scatters and gathers what an explicit list of the kernel's entries gives."""
+    from coupling.kernel_map import KernelCellMap
+    from coupling.void_fraction import CellMap
+
+    rng = np.random.default_rng(21)
+    n_b = 40
+    members = rng.integers(1, 5, n_b)
+    first = np.concatenate([[0], np.cumsum(members)])
+    pos = rng.uniform(GRID.origin, GRID.upper, size=(first[-1], 3))
+    pos[:6, 0] = 0.001  # at the x = 0 wall: mirrored back
+    pos[6:12, 1] = GRID.upper[1] - 0.002  # across the periodic y bound
+    r = rng.uniform(0.002, 0.006, first[-1])
+    a = 0.0125  # 2.5 cells: 3-4 cells per axis
+    vf = VoidFraction(GRID, "kernel", kernel_width=2 * a)
+    cm = vf.build(pos, r, first)
+    assert isinstance(cm, KernelCellMap)
+    start, cell, weight = _explicit_kernel_entries(pos, r, first, a, GRID)
+    ref = CellMap(start, cell, weight, GRID.n_cells)
+    v = rng.normal(size=(n_b, 3))
+    f = rng.normal(size=(GRID.n_cells, 8))
+    np.testing.assert_allclose(cm.scatter(v), ref.scatter(v), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(cm.gather(f), ref.gather(f), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(cm.row_sums(), 1.0, atol=1e-12)
+    # its own entries, listed explicitly, give the very same bits
+    cells, weights = [], []
+    for s in range(first[-1]):
+        nx_, ny_, nz_ = cm.span[s]
+        for k in range(nz_):
+            for j in range(ny_):
+                row = (cm.index[s, 2, k] * GRID.shape[1] + cm.index[s, 1, j]) * GRID.shape[0]
+                wyz = cm.weight[s, 1, j] * cm.weight[s, 2, k]
+                cells.extend(row + cm.index[s, 0, :nx_])
+                weights.extend(cm.weight[s, 0, :nx_] * wyz)
+    own = CellMap(start, np.array(cells), np.array(weights), GRID.n_cells)
+    assert np.array_equal(cm.scatter(v), own.scatter(v))
+    assert np.array_equal(cm.gather(f), own.gather(f))

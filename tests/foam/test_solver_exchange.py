@@ -11,7 +11,9 @@
 
 from __future__ import annotations
 
+import os
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
@@ -96,6 +98,13 @@ def test_exchange_three_macro_steps_then_stop(tmp_path, dem_solver, dambreak_fac
         "Ksl": np.full(n, ksl),
     }
     with LongRunningSolver("demInterFoam", case) as solver:
+        # the solver signals each message on the channel's wake-up pipe
+        first = case / "exchange" / "to_dem" / "step.00000000.json"
+        deadline = time.monotonic() + 60
+        while not first.exists() and solver.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.05)  # the byte follows the header's rename
+        assert os.read(ends.incoming.wake.fd, 16) == b"\x01"
         header, got = ends.incoming.read_step(0, timeout=60, peer=solver)
         assert header.time == 0.0
         assert got["U"].shape == (n, 3) and got["gradp"].shape == (n, 3)
@@ -121,7 +130,9 @@ def test_exchange_three_macro_steps_then_stop(tmp_path, dem_solver, dambreak_fac
     assert "Exchange: stop received at step 3" in log
     alpha_solid = read_internal_field(case / "0.03" / "alphaSolid", n)
     np.testing.assert_allclose(alpha_solid, 0.4, rtol=0, atol=1e-15)
-    assert not list((case / "exchange" / "to_fluid").iterdir())
+    # every header taken: only the channel's data file and its wake-up pipe are left
+    left = sorted(p.name for p in (case / "exchange" / "to_fluid").iterdir())
+    assert left == ["fields.bin", "wake.fifo"]
 
 
 def _resolved_case(factory, dest, end_time, solid_box, water_top=None):

@@ -8,6 +8,7 @@
 
 #include <cerrno>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
@@ -15,6 +16,8 @@
 #include <sstream>
 #include <thread>
 #include <dirent.h>
+#include <fcntl.h>
+#include <poll.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -78,6 +81,25 @@ double jsonNumber(const std::string& text, const std::string& key, const fileNam
     return x;
 }
 
+// The wake-up pipe <folder>/wake.fifo, made if missing and opened read-write and
+// non-blocking (never blocks, and keeps the pipe's buffer while the peer has not opened it);
+// -1 if it cannot be made or the name is not a pipe (the reader then only polls)
+int openWakePipe(const fileName& folder)
+{
+    const fileName path(folder/"wake.fifo");
+    if (::mkfifo(path.c_str(), 0600) != 0 && errno != EEXIST) return -1;
+    struct stat st;
+    if (::lstat(path.c_str(), &st) != 0 || !S_ISFIFO(st.st_mode)) return -1;
+    return ::open(path.c_str(), O_RDWR | O_NONBLOCK | O_CLOEXEC);
+}
+
+void drainWakePipe(int fd)
+{
+    if (fd < 0) return;
+    char buf[4096];
+    while (::read(fd, buf, sizeof(buf)) > 0) {}
+}
+
 } // End anonymous namespace
 
 
@@ -86,10 +108,21 @@ demExchange::demExchange(const fileName& dir, scalar timeout, label nCells)
     dir_(dir),
     timeout_(timeout),
     nCells_(nCells),
-    parentPid_(::getppid())
+    parentPid_(::getppid()),
+    wakeIn_(-1),
+    wakeOut_(-1)
 {
     mkDir(dir_/"to_fluid");
     mkDir(dir_/"to_dem");
+    wakeIn_ = openWakePipe(dir_/"to_fluid");
+    wakeOut_ = openWakePipe(dir_/"to_dem");
+}
+
+
+demExchange::~demExchange()
+{
+    if (wakeIn_ >= 0) ::close(wakeIn_);
+    if (wakeOut_ >= 0) ::close(wakeOut_);
 }
 
 
@@ -102,14 +135,38 @@ fileName demExchange::msgPath
 }
 
 
-void demExchange::writeBinary(const fileName& path, const double* data, size_t n) const
+fileName demExchange::dataPath(const word& side) const
 {
-    // x86-64 and aarch64 are little-endian, as the protocol requires
-    const fileName tmp(path + ".tmp");
-    std::ofstream os(tmp.c_str(), std::ios::binary | std::ios::trunc);
-    os.write(reinterpret_cast<const char*>(data), std::streamsize(n*sizeof(double)));
-    os.close();
-    if (!os || std::rename(tmp.c_str(), path.c_str()) != 0)
+    return dir_/side/"fields.bin";
+}
+
+
+void demExchange::writeBinary
+(
+    const fileName& path, const std::vector<std::pair<const double*, size_t>>& chunks
+) const
+{
+    // rewritten in place (the reader has taken the last message: its header is gone), then
+    // cut to this message's size; x86-64 and aarch64 are little-endian, as required
+    const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_CLOEXEC, 0644);
+    bool ok = fd >= 0;
+    off_t offset = 0;
+    for (const auto& chunk : chunks)
+    {
+        const char* p = reinterpret_cast<const char*>(chunk.first);
+        size_t left = chunk.second*sizeof(double);
+        while (ok && left > 0)
+        {
+            const ssize_t n = ::pwrite(fd, p, left, offset);
+            if (n <= 0) { ok = false; break; }
+            p += n;
+            left -= size_t(n);
+            offset += n;
+        }
+    }
+    ok = ok && ::ftruncate(fd, offset) == 0;
+    if (fd >= 0 && ::close(fd) != 0) ok = false;
+    if (!ok)
     {
         FatalErrorInFunction
             << "demExchange: cannot write " << path << ": " << std::strerror(errno)
@@ -175,6 +232,7 @@ void demExchange::write
     json << "{\"step\": " << step << ", \"time\": " << time
          << ", \"n_cells\": " << nCells_ << ", \"fields\": {";
     bool first = true;
+    std::vector<std::pair<const double*, size_t>> chunks;
     for (const word& name : order)
     {
         json << (first ? "" : ", ") << "\"" << name.c_str() << "\": ";
@@ -182,21 +240,26 @@ void demExchange::write
         if (scalars.found(name))
         {
             const scalarField& f = *scalars[name];
-            writeBinary(msgPath("to_dem", name, step, "bin"), f.cdata(), size_t(f.size()));
+            chunks.emplace_back(f.cdata(), size_t(f.size()));
             json << "[" << nCells_ << "]";
         }
         else
         {
             const vectorField& f = *vectors[name];
-            writeBinary
-            (
-                msgPath("to_dem", name, step, "bin"),
-                reinterpret_cast<const double*>(f.cdata()),
-                3*size_t(f.size())
-            );
+            chunks.emplace_back(reinterpret_cast<const double*>(f.cdata()), 3*size_t(f.size()));
             json << "[" << nCells_ << ", 3]";
         }
     }
+    // the channel's one data file, the fields in the header's order; refused while the
+    // reader has not taken the last message (its header is its receipt)
+    const fileName last(msgPath("to_dem", "step", step - 1, "json"));
+    if (step > 0 && isFile(last, false, false))
+    {
+        FatalErrorInFunction
+            << "demExchange: step " << step - 1 << " in " << dir_/"to_dem"
+            << " is still unread; the data file is rewritten in place" << exit(FatalError);
+    }
+    writeBinary(dataPath("to_dem"), chunks);
     json << "}, \"command\": \"advance\"}\n";
 
     const fileName header(msgPath("to_dem", "step", step, "json"));
@@ -210,6 +273,12 @@ void demExchange::write
         FatalErrorInFunction
             << "demExchange: cannot write " << header << exit(FatalError);
     }
+    if (wakeOut_ >= 0)
+    {
+        const char byte = 1;
+        // a full pipe holds wakes enough: EAGAIN is not an error here
+        if (::write(wakeOut_, &byte, 1) < 0) {}
+    }
 }
 
 
@@ -219,6 +288,9 @@ demMessage demExchange::read(label step) const
     const auto start = std::chrono::steady_clock::now();
     double sleepMs = 1.0;  // ms
 
+    // wakes of earlier messages are spent before each look, so none is lost between the
+    // look and the wait
+    drainWakePipe(wakeIn_);
     while (!isFile(header, false, false))
     {
         const double waited = std::chrono::duration<double>
@@ -250,7 +322,19 @@ demMessage demExchange::read(label step) const
         // poll every tenth of the time waited so far (1-50 ms): a message is seen at most
         // 10 % + 1 ms late, where doubling the interval could oversleep a whole wait
         sleepMs = min(50.0, max(1.0, 100.0*waited));
-        std::this_thread::sleep_for(std::chrono::duration<double, std::milli>(sleepMs));
+        if (wakeIn_ >= 0)
+        {
+            struct pollfd pfd;
+            pfd.fd = wakeIn_;
+            pfd.events = POLLIN;
+            pfd.revents = 0;
+            ::poll(&pfd, 1, int(std::ceil(sleepMs)));
+            drainWakePipe(wakeIn_);
+        }
+        else
+        {
+            std::this_thread::sleep_for(std::chrono::duration<double, std::milli>(sleepMs));
+        }
     }
 
     std::string text;
@@ -294,9 +378,25 @@ demMessage demExchange::read(label step) const
         msg.endTime = jsonNumber(text, "end_time", header);
         const size_t nc = size_t(nCells_);
 
-        std::vector<double> a(readBinary(msgPath("to_fluid", "alphaSolid", step, "bin"), nc));
-        std::vector<double> u(readBinary(msgPath("to_fluid", "Us", step, "bin"), 3*nc));
-        std::vector<double> k(readBinary(msgPath("to_fluid", "Ksl", step, "bin"), nc));
+        // the fields in the channel's order (alphaSolid, Us, Ksl), checked in the header
+        const std::string::size_type f0 = text.find("\"fields\"");
+        const std::string::size_type fa = text.find("\"alphaSolid\"", f0);
+        const std::string::size_type fu = text.find("\"Us\"", f0);
+        const std::string::size_type fk = text.find("\"Ksl\"", f0);
+        if
+        (
+            f0 == std::string::npos || fa == std::string::npos || fu == std::string::npos
+         || fk == std::string::npos || !(fa < fu && fu < fk)
+        )
+        {
+            FatalErrorInFunction
+                << "demExchange: " << header << " does not list the fields alphaSolid, Us, Ksl"
+                << " in this order" << exit(FatalError);
+        }
+        const std::vector<double> data(readBinary(dataPath("to_fluid"), 5*nc));
+        const double* a = data.data();
+        const double* u = a + nc;
+        const double* k = u + 3*nc;
 
         msg.alphaSolid.setSize(nCells_);
         msg.Us.setSize(nCells_);
@@ -309,11 +409,7 @@ demMessage demExchange::read(label step) const
         }
     }
 
-    // Delete the message: fields first, header last
-    for (const word name : {"alphaSolid", "Us", "Ksl"})
-    {
-        ::unlink(msgPath("to_fluid", name, step, "bin").c_str());
-    }
+    // Delete the header: the receipt that lets the DEM rewrite the data file
     ::unlink(header.c_str());
 
     return msg;

@@ -5,19 +5,27 @@ Description
     File-based exchange between demInterFoam and the DEM, one message per
     macro step (the protocol of gravelfoam's coupling/exchange.py):
 
-      <dir>/to_fluid/<field>.<n:08d>.bin   DEM -> fluid (alphaSolid, Us, Ksl)
-      <dir>/to_dem/<field>.<n:08d>.bin     fluid -> DEM (U, p, gradp, ...)
+      <dir>/to_fluid/fields.bin            DEM -> fluid (alphaSolid, Us, Ksl)
+      <dir>/to_dem/fields.bin              fluid -> DEM (U, p, gradp, ...)
       <dir>/<side>/step.<n:08d>.json       header, written last
+
+    A data file holds the message's fields one after another, in the order
+    the header lists them; each message rewrites it in place.  The reader
+    deletes the header once it has read the data (its receipt); the sides
+    alternate, so the data is never rewritten while it is read.
 
     A to_fluid header may carry "write": true: the solver then writes its
     time folder at the end of that macro step, before its to_dem message.
 
     Binary files are raw little-endian float64 in cell order, C order:
-    shape (nCells) for scalars and (nCells, 3) for vectors.  Every file is
-    written as <name>.tmp and renamed.  The reader polls for the header every
-    tenth of the time waited so far (1-50 ms), checks the step number, reads and then
-    deletes the message.  It aborts when nothing arrives within the timeout
-    or when its parent process has died.
+    shape (nCells) for scalars and (nCells, 3) for vectors.  A header is
+    written as <name>.tmp and renamed.  After renaming a header the writer puts
+    one byte into the folder's named pipe <dir>/<side>/wake.fifo; the reader
+    waits on that pipe (poll), so it sees a message as soon as it lands.  The
+    pipe is a hint only: the reader looks for the header at least every tenth
+    of the time waited so far (1-50 ms), as it does without a pipe.  It then
+    checks the step number, reads the data and deletes the header.  It aborts when
+    nothing arrives within the timeout or when its parent process has died.
 
 \*---------------------------------------------------------------------------*/
 
@@ -31,6 +39,7 @@ Description
 #include "wordList.H"
 
 #include <string>
+#include <utility>
 #include <vector>
 #include <sys/types.h>
 
@@ -66,9 +75,22 @@ class demExchange
     //- Parent process id at start (dead-peer detection)
     pid_t parentPid_;
 
+    //- Wake-up pipes of to_fluid (read) and to_dem (written); -1 if unavailable
+    int wakeIn_;
+    int wakeOut_;
+
     fileName msgPath(const word& side, const word& name, label step, const word& ext) const;
 
-    void writeBinary(const fileName& path, const double* data, size_t n) const;
+    //- The data file of a channel: <dir>/<side>/fields.bin
+    fileName dataPath(const word& side) const;
+
+    //- Write the chunks (pointer, number of doubles) one after another over the
+    //  start of path, then cut it to their size
+    void writeBinary
+    (
+        const fileName& path,
+        const std::vector<std::pair<const double*, size_t>>& chunks
+    ) const;
 
     std::vector<double> readBinary(const fileName& path, size_t n) const;
 
@@ -78,6 +100,11 @@ class demExchange
 public:
 
     demExchange(const fileName& dir, scalar timeout, label nCells);
+
+    ~demExchange();
+
+    demExchange(const demExchange&) = delete;
+    void operator=(const demExchange&) = delete;
 
     const fileName& dir() const { return dir_; }
 
