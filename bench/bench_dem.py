@@ -5,10 +5,13 @@ monodisperse spheres, d = 2 mm, E = 5 MPa, nu = 0.3, e = 0.5, mu = 0.5, rho = 25
 dt = 1e-5 s, skin 0.1 d, six walls; and 6,400 five-sphere clumps (32,000 spheres). Both codes
 start from the same positions at rest and run the same number of steps; each is timed on
 its own loop only (set-up and JIT compilation excluded), with 1 and 2 threads / MPI ranks.
-Prints ns per particle-step (particle = sphere) and the ratio LIGGGHTS / gravelfoam (> 1:
-gravelfoam is faster), and writes ``docs/bench/dem_vs_liggghts.{csv,md}``.
+Each pair of runs is repeated (3 times by default, who goes first alternating): LIGGGHTS'
+own time varied by +-10 % between single runs on this virtual machine, as much as the
+difference being measured. Prints the medians of ns per particle-step (particle = sphere)
+and of the ratio LIGGGHTS / gravelfoam (> 1: gravelfoam is faster) with the ranges, and
+writes ``docs/bench/dem_vs_liggghts.{csv,md}``.
 
-Usage: ``python bench/bench_dem.py [--steps N] [--quick]``.
+Usage: ``python bench/bench_dem.py [--steps N] [--repeats K] [--quick]``.
 """
 
 import argparse
@@ -126,6 +129,9 @@ def main(argv=None):
     """Run the comparison and print the table."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument(
+        "--repeats", type=int, default=3, help="pairs of runs per bed and thread count (median)"
+    )
     ap.add_argument("--quick", action="store_true", help="spheres only, 1 thread/rank")
     args = ap.parse_args(argv)
     if not lp.liggghts_available():
@@ -141,25 +147,39 @@ def main(argv=None):
         for k in threads:
             if k > numba.config.NUMBA_NUM_THREADS:
                 continue
-            g = time_gravelfoam(bed, args.steps, k)
-            lig = lp.time_liggghts(bed, args.steps, k, WORK / f"bench_{label[:6]}_np{k}")
-            ratio = lig["ns_per_particle_step"] / g["ns_per_particle_step"]
+            gs, ls, ratios = [], [], []
+            for rep in range(args.repeats):
+                # alternate who goes first: a slow spell of the machine hits both codes
+                if rep % 2 == 0:
+                    g = time_gravelfoam(bed, args.steps, k)
+                    lig = lp.time_liggghts(bed, args.steps, k, WORK / f"bench_{label[:6]}_np{k}")
+                else:
+                    lig = lp.time_liggghts(bed, args.steps, k, WORK / f"bench_{label[:6]}_np{k}")
+                    g = time_gravelfoam(bed, args.steps, k)
+                gs.append(g["ns_per_particle_step"])
+                ls.append(lig["ns_per_particle_step"])
+                ratios.append(ls[-1] / gs[-1])
+            ratio = float(np.median(ratios))
             rows.append(
                 {
                     "bed": label,
                     "threads_or_ranks": k,
-                    "gravelfoam_ns": round(g["ns_per_particle_step"], 1),
-                    "liggghts_ns": round(lig["ns_per_particle_step"], 1),
+                    "gravelfoam_ns": round(float(np.median(gs)), 1),
+                    "liggghts_ns": round(float(np.median(ls)), 1),
                     "speed_ratio_liggghts_over_gravelfoam": round(ratio, 3),
+                    "ratio_min": round(min(ratios), 3),
+                    "ratio_max": round(max(ratios), 3),
+                    "repeats": args.repeats,
                     "gravelfoam_rebuilds": g["rebuilds"],
                     "gravelfoam_pairs_per_sphere": round(g["pairs_per_sphere"], 2),
                     "steps": args.steps,
                 }
             )
             print(
-                f"{label:22s} {k} thr/rank: gravelfoam {g['ns_per_particle_step']:7.1f} ns, "
-                f"LIGGGHTS {lig['ns_per_particle_step']:7.1f} ns per particle-step, "
-                f"ratio {ratio:5.2f}",
+                f"{label:22s} {k} thr/rank: gravelfoam {np.median(gs):7.1f} ns "
+                f"({min(gs):.1f}-{max(gs):.1f}), LIGGGHTS {np.median(ls):7.1f} ns "
+                f"({min(ls):.1f}-{max(ls):.1f}) per particle-step, ratio {ratio:5.2f} "
+                f"({min(ratios):.2f}-{max(ratios):.2f}, {args.repeats} pairs)",
                 flush=True,
             )
     DOCS.mkdir(parents=True, exist_ok=True)

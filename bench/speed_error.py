@@ -393,6 +393,7 @@ def run_one(scene_dict):
             "exchange_and_wait_fraction": round(summ["exchange_and_wait_fraction"], 4),
             "newton3_max_rel_error": summ["newton3_max_rel_error"],
             "checks": [f"{c['name']}: {c['level']}" for c in summ["checks"]],
+            "concurrent": bool(run.cfg.concurrent),
         }
     if run is not None and getattr(run, "findings", None):
         rec["checks"] = [f"{f.name} {f.level}: {f.message}" for f in run.findings]
@@ -920,6 +921,21 @@ def verdicts(rows):
     return out
 
 
+def coupling_loss(coupled, fluid_cpu_s):
+    """Share of a coupled run's loop wall time beyond the DEM's and the solver's own work.
+
+    Serial: ``1 - (DEM + fluid CPU) / loop``; concurrent: ``1 - max(DEM, fluid CPU) / loop``
+    (the two overlap). None when a number is missing (records of older bench versions).
+    """
+    t = coupled.get("totals", {})
+    loop = t.get("loop_s")
+    if not loop or fluid_cpu_s is None or "concurrent" not in coupled:
+        return None
+    dem = t.get("dem_s", 0.0)
+    ideal = max(dem, fluid_cpu_s) if coupled["concurrent"] else dem + fluid_cpu_s
+    return 1.0 - ideal / loop
+
+
 def coupled_details(rows):
     """Timing split and checks of the coupled runs."""
     rs = [r for r in rows if r.get("coupled")]
@@ -929,15 +945,19 @@ def coupled_details(rows):
     out.append(
         "Wall-time split of the DEM process (fluid wait = waiting for demInterFoam), the "
         "coupling overhead (exchange I/O + mapping over the macro steps' wall time), the "
+        "coupling loss (the share of the loop's wall time beyond the two solvers' own work: "
+        "1 - (DEM s + fluid CPU s) / loop s serial, 1 - max(DEM s, fluid CPU s) / loop s "
+        "concurrent; it holds the exchange, the mapping and every wait for a message), the "
         "OpenFOAM CPU time, the largest fluid Courant number in the solver log, and the "
         "worst relative Newton-third-law residual of the exchange."
     )
     out.append("")
     out.append(
         "| run | status | macro steps | DEM steps / macro | DEM s | fluid wait s | "
-        "exchange I/O s | mapping s | overhead | fluid CPU s | max Courant | Newton-3 error |"
+        "exchange I/O s | mapping s | overhead | coupling loss | fluid CPU s | max Courant | "
+        "Newton-3 error |"
     )
-    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     seen = set()
     for r in rs:
         name = r["runs"][0]
@@ -945,11 +965,13 @@ def coupled_details(rows):
             continue
         seen.add(name)
         c, t = r["coupled"], r["coupled"]["totals"]
+        loss = coupling_loss(c, r.get("fluid_cpu_s"))
         out.append(
             f"| {name} | {r['status'].split(':')[0]} | {c['n_macro_steps']} | "
             f"{c['dem_steps_per_macro']} | "
             f"{t['dem_s']:.1f} | {t['fluid_wait_s']:.1f} | {t['exchange_io_s']:.1f} | "
             f"{t['mapping_s']:.1f} | {100 * c['overhead_fraction']:.1f} % | "
+            f"{'-' if loss is None else f'{100 * loss:.1f} %'} | "
             f"{_fmt(r['fluid_cpu_s'], 3)} | {_fmt(r.get('max_courant'), 2)} | "
             f"{c['newton3_max_rel_error']:.1e} |"
         )

@@ -573,8 +573,8 @@ class CoupledRun:
         ends = dem_endpoints(case_dir / EXCHANGE_DIR, n_cells)
         try:
             return self._run_loop(sim, vf, case_dir, scene_text, ends)
-        finally:  # the solver is gone by now: its wake-up pipes go with the run
-            ends.close(remove_pipes=True)
+        finally:  # the solver is gone by now: the pipes and data files go with the run
+            ends.close(remove=True)
 
     def _run_loop(self, sim, vf, case_dir, scene_text, ends):
         h5 = self.out / "particles.h5"

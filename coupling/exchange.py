@@ -353,9 +353,12 @@ class ExchangeChannel:
         self.with_end_time = with_end_time
         self.wake = WakePipe(self.folder)
 
-    def close(self, remove_pipe: bool = False) -> None:
-        """Close the wake-up pipe (and delete it with ``remove_pipe``, at the end of a run)."""
-        self.wake.close(remove=remove_pipe)
+    def close(self, remove: bool = False) -> None:
+        """Close the wake-up pipe; with ``remove`` (the end of a run) delete it and the data
+        file too, so that a finished run leaves an empty folder."""
+        self.wake.close(remove=remove)
+        if remove:
+            (self.folder / DATA_FILE).unlink(missing_ok=True)
 
     # -------------------------------------------------------------------- writing
 
@@ -594,10 +597,10 @@ class ExchangeEndpoints:
     outgoing: ExchangeChannel
     incoming: ExchangeChannel
 
-    def close(self, remove_pipes: bool = False) -> None:
-        """Close both channels' wake-up pipes (deleting them with ``remove_pipes``)."""
-        self.outgoing.close(remove_pipes)
-        self.incoming.close(remove_pipes)
+    def close(self, remove: bool = False) -> None:
+        """Close both channels (deleting their pipes and data files with ``remove``)."""
+        self.outgoing.close(remove)
+        self.incoming.close(remove)
 
 
 def to_fluid_channel(exchange_dir: Path, n_cells: int) -> ExchangeChannel:

@@ -23,6 +23,9 @@ from numba import prange
 from dem.jit import kernel, parallel_kernel
 from dem.quaternion import multiply, rotate, rotate_inverse
 
+#: Squared half-angle of one step's rotation below which an isotropic body's rotation uses
+#: the series of cos and sin (x) / x (the first left-out term, x^6 / 5040, under 1e-17).
+SMALL_HALF_ANGLE2 = 3.6e-5
 #: Columns of the packed per-sphere array ``sph_state`` (S, 12) that the contact loops read:
 #: the world-frame data of a sphere in one or two cache lines.
 STATE_COLUMNS = ("x", "y", "z", "radius", "vx", "vy", "vz", "body_mass", "wx", "wy", "wz", "pad")
@@ -164,11 +167,20 @@ def drift(dt, pos, vel, quat, omega_b, inertia, period_y, y_lower):
         if l0 == 0.0 and l1 == 0.0 and l2 == 0.0:
             continue
         if i0 == i1 and i1 == i2:
-            # isotropic body (a sphere): omega_b is constant, one exact rotation
-            l_abs = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
-            half = 0.5 * l_abs / i0 * dt
-            sh = math.sin(half) / l_abs
-            q0, q1, q2, q3 = multiply(q0, q1, q2, q3, math.cos(half), l0 * sh, l1 * sh, l2 * sh)
+            # isotropic body (a sphere): omega_b is constant, one exact rotation by the angle
+            # 2 half about L; sin(half) / |L| = sinc(half) dt / (2 I)
+            g = 0.5 * dt / i0
+            half2 = g * g * (l0 * l0 + l1 * l1 + l2 * l2)
+            if half2 < SMALL_HALF_ANGLE2:
+                # the series of cos and sinc to half^6 and half^4: the first terms left out
+                # are below 1e-17 relative here (no sqrt, sin or cos: 14 of a sphere's ~30 ns)
+                cs = 1.0 - half2 * (0.5 - half2 * (1.0 / 24.0 - half2 * (1.0 / 720.0)))
+                sh = g * (1.0 - half2 * (1.0 / 6.0 - half2 * (1.0 / 120.0)))
+            else:
+                half = math.sqrt(half2)
+                cs = math.cos(half)
+                sh = g * math.sin(half) / half
+            q0, q1, q2, q3 = multiply(q0, q1, q2, q3, cs, l0 * sh, l1 * sh, l2 * sh)
             inv_norm = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
             quat[b, 0] = q0 * inv_norm
             quat[b, 1] = q1 * inv_norm

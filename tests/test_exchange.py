@@ -442,9 +442,12 @@ def test_wake_pipe_lets_the_reader_see_a_message_at_once(tmp_path):
     late = _latency_of_a_late_message(plain, plain_writer, 0.2, 0)
     assert late < 0.1 * 0.2 + 5e-3, late
 
-    # the end of a run removes the pipes
+    # the end of a run removes the pipes and the data files: the folders are left empty
     ends = dem_endpoints(tmp_path / "run", n)
     pipes = [tmp_path / "run" / side / "wake.fifo" for side in ("to_fluid", "to_dem")]
     assert all(p.is_fifo() for p in pipes)
-    ends.close(remove_pipes=True)
-    assert not any(p.exists() for p in pipes)
+    ends.outgoing.write_step(0, 0.0, fields, end_time=0.1)
+    fluid_endpoints(tmp_path / "run", n).incoming.read_step(0, timeout=1.0)
+    ends.close(remove=True)
+    assert not list((tmp_path / "run" / "to_fluid").iterdir())
+    assert not list((tmp_path / "run" / "to_dem").iterdir())

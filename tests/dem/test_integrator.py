@@ -1,5 +1,7 @@
 """Integrator checks: energy of an elastic gas, free rotation of an asymmetric clump."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -94,3 +96,25 @@ def test_free_clump_rotation_tennis_racket(axis):
     else:
         # about the smallest and largest axis the spin stays aligned
         assert abs(w[axis]) / np.linalg.norm(w) > 0.999
+
+
+@pytest.mark.parametrize("omega", [3.0, 250.0, 4.0e3, 9.0e4])
+def test_isotropic_rotation_is_the_exact_one_in_both_branches(omega):
+    """A free sphere's quaternion after one drift: the rotation by |omega| dt about omega
+    (body frame), whether the step's half-angle takes the series (small) or sin/cos."""
+    from dem.integrator import SMALL_HALF_ANGLE2, drift
+    from dem.quaternion import multiply
+
+    dt = 1e-5
+    axis = np.array([0.36, -0.48, 0.8])  # unit
+    inertia = np.full((1, 3), 2.0e-7)
+    q = np.array([[0.9, 0.1, -0.3, 0.3]])
+    q /= np.linalg.norm(q)
+    w = (omega * axis)[None, :]
+    half = 0.5 * omega * dt
+    q_new = q.copy()
+    drift(dt, np.zeros((1, 3)), np.zeros((1, 3)), q_new, w.copy(), inertia, 0.0, 0.0)
+    rot = (math.cos(half), *(math.sin(half) * axis))
+    expected = np.array(multiply(*q[0], *rot))
+    assert (half * half < SMALL_HALF_ANGLE2) == (omega < 1.2e3)
+    np.testing.assert_allclose(q_new[0], expected, rtol=0, atol=4e-16)
