@@ -33,8 +33,8 @@ While waiting the reader polls the peer process; if the peer died,
 :class:`~coupling.errors.ExchangePeerDied` quotes its log tail.
 
 Wake-up: each channel folder holds a named pipe ``F/wake.fifo``; after renaming a header
-the writer puts one byte into it, and a waiting reader blocks on the pipe instead of
-sleeping, so it sees a message some tens of microseconds after it lands. The pipe is only a
+the writer puts one byte into it, and a waiting reader blocks on the pipe (``poll``) instead
+of sleeping, so it sees a message a fraction of a millisecond after it lands. The pipe is only a
 hint: the header file stays the message, stale bytes cost one extra look, and a reader whose
 pipe cannot be made (or a writer that never signals) falls back to looking every tenth of
 the time waited so far (at least 1 ms, at most 50 ms: at most 10 % + 1 ms late). Both sides
@@ -116,6 +116,7 @@ class WakePipe:
     def __init__(self, folder: Path):
         self.path = Path(folder) / WAKE_PIPE
         self.fd = None
+        self._poller = None
         try:
             os.mkfifo(self.path, 0o600)
         except FileExistsError:
@@ -125,6 +126,8 @@ class WakePipe:
         try:
             if stat.S_ISFIFO(os.lstat(self.path).st_mode):
                 self.fd = os.open(self.path, os.O_RDWR | os.O_NONBLOCK | os.O_CLOEXEC)
+                self._poller = select.poll()  # poll, not select: no FD_SETSIZE limit
+                self._poller.register(self.fd, select.POLLIN)
         except OSError:
             self.fd = None
 
@@ -141,8 +144,7 @@ class WakePipe:
         if self.fd is None:
             time.sleep(timeout)
             return
-        ready, _, _ = select.select([self.fd], [], [], max(timeout, 0.0))
-        if ready:
+        if self._poller.poll(max(0, math.ceil(1e3 * timeout))):
             self.drain()
 
     def drain(self) -> None:
@@ -158,6 +160,7 @@ class WakePipe:
     def close(self, remove: bool = False) -> None:
         """Close the pipe; with ``remove``, delete it too (the peer's open end keeps working)."""
         if self.fd is not None:
+            self._poller = None
             os.close(self.fd)
             self.fd = None
         if remove:

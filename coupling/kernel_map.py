@@ -5,8 +5,9 @@ member sphere's map is three short axis lists (at most ``ceil(kernel_width / h) 
 each) instead of their product: 15 numbers instead of 125 (cell, weight) pairs at a kernel
 width of 4 cells. :class:`KernelCellMap` forms the products on the fly in the same order and
 with the same arithmetic as the explicit list, so scatter and gather give the same bits as a
-:class:`coupling.void_fraction.CellMap` of the same entries; it builds about 5 times and
-gathers about twice as fast (552 spheres, 4,800 cells: ``bench`` notes in the README).
+:class:`coupling.void_fraction.CellMap` of the same entries. Measured on the coupled mini
+slope's 552 spheres and 4,800 cells (kernel 4 cells wide, one thread): the build 0.38 ->
+0.08 ms, a gather of the velocity 0.27 -> 0.12 ms.
 """
 
 from __future__ import annotations
