@@ -922,18 +922,14 @@ def verdicts(rows):
 
 
 def coupling_loss(coupled, fluid_cpu_s):
-    """Share of a coupled run's loop wall time beyond the DEM's and the solver's own work.
+    """:func:`coupling.coupled_driver.coupling_loss` of a stored record (None for records of
+    older bench versions, which lack the loop time or the mode)."""
+    from coupling.coupled_driver import coupling_loss as loss
 
-    Serial: ``1 - (DEM + fluid CPU) / loop``; concurrent: ``1 - max(DEM, fluid CPU) / loop``
-    (the two overlap). None when a number is missing (records of older bench versions).
-    """
     t = coupled.get("totals", {})
-    loop = t.get("loop_s")
-    if not loop or fluid_cpu_s is None or "concurrent" not in coupled:
+    if fluid_cpu_s is None or "concurrent" not in coupled or not t.get("loop_s"):
         return None
-    dem = t.get("dem_s", 0.0)
-    ideal = max(dem, fluid_cpu_s) if coupled["concurrent"] else dem + fluid_cpu_s
-    return 1.0 - ideal / loop
+    return loss(t["loop_s"], t.get("dem_s", 0.0), fluid_cpu_s, coupled["concurrent"])
 
 
 def coupled_details(rows):

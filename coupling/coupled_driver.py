@@ -60,9 +60,10 @@ Checkpoints, resume, faults:
 The solver is stopped (its whole process group) when anything fails. Outputs:
 ``particles.h5`` every output interval, the fluid time folders, ``vtk/particles.pvd``,
 ``run.log`` (the checks and progress lines), and ``timings.json`` with the wall time split
-(DEM, fluid wait, exchange I/O, mapping, output) in total and per macro step, and the
-coupling overhead (exchange I/O + mapping) as a fraction of the macro step's wall time; the
-same numbers go into the run marker.
+(DEM, fluid wait, exchange I/O, mapping, output) in total and per macro step, the solver's
+CPU time, the coupling overhead (exchange I/O + mapping) as a fraction of the macro step's
+wall time, and the coupling loss (:func:`coupling_loss`: the share of the loop's wall time
+beyond the DEM's and the solver's own work); the same numbers go into the run marker.
 
 Serial (default): at macro step n the DEM reads the fluid fields of t_n, advances to t_n+1
 and sends the particle fields of t_n+1 (the drag coefficients of the step and the bodies'
@@ -88,6 +89,7 @@ import json
 import math
 import os
 import re
+import resource
 import shutil
 import signal
 import time
@@ -171,6 +173,25 @@ class FluidDiverged(FoamError):
         self.time = time
         self.field = field
         self.cell = cell
+
+
+def _children_cpu():
+    """User + system CPU time of this process's waited-for children, s."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def coupling_loss(loop_s, dem_s, fluid_cpu_s, concurrent):
+    """Share of a coupled loop's wall time beyond the DEM's and the solver's own work.
+
+    ``1 - (DEM + solver CPU) / loop`` for a serial run, ``1 - max(DEM, solver CPU) / loop``
+    for a concurrent one (the two overlap): the exchange, the mapping and every wait for a
+    message together. None without a loop time.
+    """
+    if not loop_s > 0.0:
+        return None
+    ideal = max(dem_s, fluid_cpu_s) if concurrent else dem_s + fluid_cpu_s
+    return 1.0 - ideal / loop_s
 
 
 def _write_json_atomic(path, data):
@@ -431,6 +452,7 @@ class CoupledRun:
                 timings=summary["totals"],
                 per_macro_step=summary["per_macro_step"],
                 overhead_fraction=summary["overhead_fraction"],
+                coupling_loss=summary["coupling_loss"],
                 n_steps=sim.n_steps,
             )
         return h5
@@ -596,9 +618,13 @@ class CoupledRun:
             if self.first_step == 0:
                 self._append(writer, sim)
             if self.first_step < self.n_macro:
+                cpu0 = _children_cpu()
                 self.solver = LongRunningSolver("demInterFoam", case_dir, append_log=self.resume)
-                with self.solver as solver:
-                    self._steps(sim, vf, case_dir, ends, solver, writer, scene_text)
+                try:
+                    with self.solver as solver:
+                        self._steps(sim, vf, case_dir, ends, solver, writer, scene_text)
+                finally:  # the solver has been waited for: its CPU time is the children's
+                    self.timings["fluid_cpu_s"] = _children_cpu() - cpu0
         self.timings["loop_s"] = time.monotonic() - wall0
         self.progress.update(sim.time, self._progress_extra(), force=True)
         return h5
@@ -898,7 +924,8 @@ class CoupledRun:
     def summary(self):
         """Timing split and coupling overhead (what ``timings.json`` holds)."""
         n = max(1, len(self.history))
-        totals = {k: float(self.timings.get(k, 0.0)) for k in (*TIMING_KEYS, "case_s", "loop_s")}
+        keys = (*TIMING_KEYS, "case_s", "loop_s", "fluid_cpu_s")
+        totals = {k: float(self.timings.get(k, 0.0)) for k in keys}
         step_wall = sum(totals[k] for k in TIMING_KEYS[:-1])
         per_step = {k: totals[k] / n for k in TIMING_KEYS}
         overhead = (totals["exchange_io_s"] + totals["mapping_s"]) / max(step_wall, 1e-300)
@@ -913,6 +940,9 @@ class CoupledRun:
             "per_macro_step": per_step,
             "overhead_fraction": overhead,
             "exchange_and_wait_fraction": waiting,
+            "coupling_loss": coupling_loss(
+                totals["loop_s"], totals["dem_s"], totals["fluid_cpu_s"], self.cfg.concurrent
+            ),
             "newton3_max_rel_error": max(n3) if n3 else 0.0,
             "checks": [
                 {
