@@ -458,9 +458,10 @@ class CoupledConfig:
     eps_min : float
         Floor on the fluid volume fraction, [0.05, 0.9].
     concurrent : bool
-        Pipeline the fluid and the DEM (unresolved mode only): each macro step sends the
-        particle fields of its start before the DEM advances, so the two advance at once and
-        the fluid sees the particles one macro step late.
+        Pipeline the fluid and the DEM (unresolved mode only): the particle fields of t_n
+        go out as soon as the DEM reaches t_n, before it reads the fluid's fields of t_n, so
+        the two advance at once; the fluid sees the particles one macro step late and Ksl
+        (the drag coefficients) two.
     n_procs : int
         MPI ranks for the fluid, >= 1.
     """

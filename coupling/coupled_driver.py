@@ -68,11 +68,15 @@ beyond the DEM's and the solver's own work); the same numbers go into the run ma
 Serial (default): at macro step n the DEM reads the fluid fields of t_n, advances to t_n+1
 and sends the particle fields of t_n+1 (the drag coefficients of the step and the bodies'
 mean velocity over it); the fluid then advances while the DEM waits. Concurrent
-(``coupled.concurrent``, unresolved mode): the DEM sends the particle fields of t_n (the
-step's drag coefficients, the bodies' velocity at t_n) before it advances, so the fluid and
-the DEM advance over [t_n, t_n+1] at once, on two cores, and the fluid sees the particles one
-macro step late (a first-order lag in the coupling interval). Both keep Newton's third law
-for what is sent, checkpoint at the same points and resume bit for bit. The fluid runs on one
+(``coupled.concurrent``, unresolved mode): as soon as the DEM reaches t_n it sends the
+particle fields of t_n (the bodies' solid fraction and velocity at t_n, Ksl from the drag
+coefficients of the step just done), then reads the fluid's fields of t_n and advances, so
+the fluid and the DEM advance over [t_n, t_n+1] at once, on two cores, and the fluid finds
+its next message waiting instead of waiting for the mapping; it sees the particles one macro
+step late and Ksl two (first-order lags in the coupling interval). A checkpoint keeps the
+coefficients its step's message carries, so that a resumed run sends the same message. Both
+modes keep Newton's third law for what is sent, checkpoint at the same points and resume bit
+for bit. The fluid runs on one
 rank (``coupled.n_procs > 1``: a warning). Resolved
 mode (:mod:`coupling.resolved_forces`) sends the unfloored solid fraction of the ``"exact"``
 map of the bodies grown by :data:`coupling.resolved_forces.SURFACE_SHIFT` cells, their rigid
@@ -284,6 +288,10 @@ class CoupledRun:
         self.first_step = 0
         self._waited = 0.0
         self._map_cache = None  # ((sim, n_steps, n_bodies), CellMap, EpsFloorResult)
+        # concurrent mode: the macro step whose message went out at the end of the step
+        # before it, and the drag coefficients (user order) that message carried
+        self._sent_ahead = None
+        self._beta_sent = None
         self._last_checkpoint = None  # (macro step, time) of the newest checkpoint written
         self._ck_index = 0
         self._pending = None  # macro step whose checkpoint waits for the fluid's fields
@@ -473,6 +481,8 @@ class CoupledRun:
                 f"{self.dt_macro} s"
             )
         self._prepare_fluid_restart(self.out / FLUID_DIR, n, str(meta["fluid_time"]))
+        if self.cfg.concurrent and "beta_sent" in meta:
+            self._beta_sent = np.asarray(meta["beta_sent"], dtype=np.float64)
         self._last_checkpoint = (n, sim.time)
         self._log(
             f"resuming from {path.name} at t = {sim.time:.6g} s (macro step {n}, fluid time "
@@ -543,6 +553,9 @@ class CoupledRun:
             "macro_step": n,
             "fluid_time": folder.name,
         }
+        if self.cfg.concurrent and self._beta_sent is not None:
+            # message n carries (or, after a stop, would carry) the coefficients of step n-1
+            meta["beta_sent"] = [float(b) for b in self._beta_sent]
         save_checkpoint(sim, self.out, meta=meta)
         self._last_checkpoint = (n, sim.time)
         interval = self.scene.run.checkpoint_interval
@@ -640,7 +653,8 @@ class CoupledRun:
                     t = time.monotonic()
                     ends.incoming.wait_for_step(n, self.exchange_timeout, peer=solver)
                     self._waited = time.monotonic() - t
-                    if signals.signum is not None:
+                    if signals.signum is not None and self._sent_ahead != n:
+                        # (a message sent ahead is being worked on: stop one step later)
                         self._interrupt(n, sim, vf, case_dir, ends, solver, scene_text)
                     self._macro_step(n, sim, vf, ends, solver)
                 m = n + 1
@@ -822,17 +836,7 @@ class CoupledRun:
         rec["mapping_s"] = clock() - t
 
         if self.cfg.concurrent:
-            # pipelined: the particle fields of t_n go out first, so the fluid advances
-            # [t_n, t_n+1] while the DEM does (the fluid sees the particles one step late)
-            ids = sim.bodies.body_id
-            self._send(n, rec, sim, vf, beta_user[ids], sim.bodies.velocity.copy(), u, ends)
-            t = clock()
-            sim.step(self.n_sub)
-            rec["dem_s"] = clock() - t
-            self.dem._check_domain(sim)  # run.stop_on_leave; the next step maps what is left
-            t = clock()
-            self._mapped(sim, vf)  # the next step's map, built while the fluid still runs
-            rec["mapping_s"] += clock() - t
+            self._concurrent_step(n, rec, sim, vf, beta_user, u, ends, solver)
         else:
             t = clock()
             resolved = self.cfg.mode == "resolved"
@@ -855,6 +859,39 @@ class CoupledRun:
         for key in TIMING_KEYS[:-1]:
             self.timings[key] += rec[key]
         self.history.append(rec)
+
+    def _concurrent_step(self, n, rec, sim, vf, beta_user, u, ends, solver):
+        """The DEM part of a pipelined macro step (``coupled.concurrent``).
+
+        The particle fields of t_n+1 (the bodies' solid fraction and velocity there, Ksl from
+        this step's drag coefficients ``beta_user``, user order) go out as soon as the DEM
+        reaches t_n+1, before the fluid's fields of t_n+1 are read: the fluid finds its next
+        message waiting and never waits for the mapping. It sees the particles one macro step
+        late and Ksl two. Message n itself goes out here only when the step before did not
+        send it (the first step, a resumed run: from the coefficients in the checkpoint, or
+        after a step that stopped early); a pending SIGINT/SIGTERM or bodies removed from the
+        domain keep the next message back, so that the run can stop, or map again, at t_n+1.
+        """
+        clock = time.monotonic
+        if self._sent_ahead != n:
+            beta = beta_user if self._beta_sent is None else self._beta_sent
+            ids = sim.bodies.body_id
+            self._send(n, rec, sim, vf, beta[ids], sim.bodies.velocity.copy(), u, ends)
+        t = clock()
+        sim.step(self.n_sub)
+        rec["dem_s"] = clock() - t
+        keep = self.dem._check_domain(sim)  # run.stop_on_leave; the next step maps what is left
+        self._beta_sent = beta_user
+        ahead = n + 1 < self.n_macro and keep is None and self.dem._signals.signum is None
+        if ahead:
+            t = clock()
+            ends.outgoing.wait_taken(n, self.exchange_timeout, peer=solver)
+            rec["fluid_wait_s"] += clock() - t
+            ids = sim.bodies.body_id
+            self._send(n + 1, rec, sim, vf, beta_user[ids], sim.bodies.velocity.copy(), u, ends)
+        self._sent_ahead = n + 1 if ahead else None
+        if not ahead:
+            self._beta_sent = beta_user if keep is None else None
 
     def _mapped(self, sim, vf):
         """The cell map of ``sim``'s bodies as they are now and its floored solid fraction.
@@ -930,7 +967,8 @@ class CoupledRun:
         per_step = {k: totals[k] / n for k in TIMING_KEYS}
         overhead = (totals["exchange_io_s"] + totals["mapping_s"]) / max(step_wall, 1e-300)
         waiting = (totals["exchange_io_s"] + totals["fluid_wait_s"]) / max(step_wall, 1e-300)
-        n3 = [h["newton3_rel_error"] for h in self.history]
+        # (the last step of a pipelined run sends nothing: no message, no residual)
+        n3 = [h["newton3_rel_error"] for h in self.history if "newton3_rel_error" in h]
         return {
             "n_macro_steps": len(self.history),
             "first_macro_step": self.first_step,

@@ -461,6 +461,34 @@ class ExchangeChannel:
                 steps.append(int(match.group(1)))
         return sorted(steps)
 
+    def wait_taken(self, step: int, timeout: float, peer: Peer | None = None) -> None:
+        """Wait until the reader has taken this channel's message ``step`` (its header gone).
+
+        A writer that sends its next message before reading the peer's answer (the
+        pipelined coupling) calls this first: the data file is rewritten in place. Usually
+        the header is long gone; otherwise it looks every 0.1 ms.
+
+        Raises
+        ------
+        ExchangePeerDied
+            If ``peer`` exited with the message still there.
+        ExchangeTimeout
+            If the message is still there after ``timeout`` s.
+        """
+        header = self.folder / step_header_name(step)
+        deadline = time.monotonic() + timeout
+        while header.exists():
+            if peer is not None and peer.poll() is not None:
+                raise ExchangePeerDied(
+                    f"peer exited with status {peer.poll()} before taking step {step} from "
+                    f"{self.folder}",
+                    peer.log_tail(30),
+                    peer.poll(),
+                )
+            if time.monotonic() > deadline:
+                raise ExchangeTimeout(f"step {step} in {self.folder} not taken within {timeout} s")
+            time.sleep(1e-4)
+
     def _check_peer(self, peer: Peer | None, step: int, header: Path) -> None:
         """Raise ExchangePeerDied if ``peer`` exited and the awaited header is absent."""
         if peer is None:

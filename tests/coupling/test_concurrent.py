@@ -1,7 +1,9 @@
 """Concurrent (pipelined) coupling, ``coupled.concurrent = true``, against the real solver.
 
-In a concurrent run the DEM sends the particle fields of a macro step's start before it
-advances, so demInterFoam and the DEM work on the same macro step at once. The tests check
+In a concurrent run the DEM sends the particle fields of t_n as soon as it reaches t_n (Ksl
+from the drag coefficients of the step before), before it reads the fluid's fields of t_n, so
+demInterFoam and the DEM work on the same macro step at once and the fluid finds its next
+message waiting. The tests check
 that this is what happens (the order of the messages and the DEM steps), that Newton's third
 law holds for what is sent, that the trajectory stays close to the serial run's (the fluid
 sees the particles one macro step late), that a single sphere still reaches the
@@ -52,17 +54,24 @@ def _record_order(monkeypatch):
 
     events = []
     real_write, real_step = ExchangeChannel.write_step, Simulation.step
+    real_read = ExchangeChannel.read_step
 
     def write_step(self, step, t, fields, **kw):
         if self.folder.name == "to_fluid" and kw.get("command") is None:
             events.append(("send", step))
         return real_write(self, step, t, fields, **kw)
 
+    def read_step(self, step, *args, **kw):
+        if self.folder.name == "to_dem":
+            events.append(("read", step))
+        return real_read(self, step, *args, **kw)
+
     def step(self, n=1):
         events.append(("dem", self.time))
         return real_step(self, n)
 
     monkeypatch.setattr(ExchangeChannel, "write_step", write_step)
+    monkeypatch.setattr(ExchangeChannel, "read_step", read_step)
     monkeypatch.setattr(Simulation, "step", step)
     return events
 
@@ -88,8 +97,13 @@ def test_concurrent_run_sends_before_the_dem_advances(tmp_path, monkeypatch, ser
     assert len(sends) == run.n_macro == 60
     for n, i in enumerate(sends):
         assert events[i] == ("send", n)
-        nxt = events[i + 1]
-        assert nxt[0] == "dem" and nxt[1] == pytest.approx(n * dt_macro, abs=1e-12)
+        nxt = next(e for e in events[i + 1 :] if e[0] == "dem")
+        assert nxt[1] == pytest.approx(n * dt_macro, abs=1e-12)
+        # message n (n >= 1) goes out as soon as the DEM reaches t_n, before the fluid's
+        # fields of t_n are read: the fluid never waits for the mapping
+        if n >= 1:
+            assert i < events.index(("read", n)), n
+            assert events[i - 1][0] == "dem"
     summary = json.loads((tmp_path / "run" / "timings.json").read_text())
     assert summary["newton3_max_rel_error"] < 1e-6
     # close to the serial run: the one-step lag changes the settling by little

@@ -250,14 +250,25 @@ void demExchange::write
             json << "[" << nCells_ << ", 3]";
         }
     }
-    // the channel's one data file, the fields in the header's order; refused while the
-    // reader has not taken the last message (its header is its receipt)
+    // the channel's one data file, the fields in the header's order, rewritten in place:
+    // first wait (0.1 ms looks) until the DEM has taken the last message (its header is its
+    // receipt; a pipelined DEM reads it a little after sending its next message)
     const fileName last(msgPath("to_dem", "step", step - 1, "json"));
-    if (step > 0 && isFile(last, false, false))
+    const auto start = std::chrono::steady_clock::now();
+    while (step > 0 && isFile(last, false, false))
     {
-        FatalErrorInFunction
-            << "demExchange: step " << step - 1 << " in " << dir_/"to_dem"
-            << " is still unread; the data file is rewritten in place" << exit(FatalError);
+        const double waited = std::chrono::duration<double>
+        (
+            std::chrono::steady_clock::now() - start
+        ).count();
+        if (::getppid() != parentPid_ || waited > timeout_)
+        {
+            FatalErrorInFunction
+                << "demExchange: step " << step - 1 << " in " << dir_/"to_dem"
+                << " was not taken within " << timeout_ << " s (or the DEM died); the data"
+                << " file is rewritten in place" << exit(FatalError);
+        }
+        std::this_thread::sleep_for(std::chrono::microseconds(100));
     }
     writeBinary(dataPath("to_dem"), chunks);
     json << "}, \"command\": \"advance\"}\n";
