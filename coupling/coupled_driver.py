@@ -881,7 +881,8 @@ class CoupledRun:
         sim.step(self.n_sub)
         rec["dem_s"] = clock() - t
         keep = self.dem._check_domain(sim)  # run.stop_on_leave; the next step maps what is left
-        self._beta_sent = beta_user
+        # (removed bodies renumber the rest: the next message then takes its own step's)
+        self._beta_sent = beta_user if keep is None else None
         ahead = n + 1 < self.n_macro and keep is None and self.dem._signals.signum is None
         if ahead:
             t = clock()
@@ -890,8 +891,6 @@ class CoupledRun:
             ids = sim.bodies.body_id
             self._send(n + 1, rec, sim, vf, beta_user[ids], sim.bodies.velocity.copy(), u, ends)
         self._sent_ahead = n + 1 if ahead else None
-        if not ahead:
-            self._beta_sent = beta_user if keep is None else None
 
     def _mapped(self, sim, vf):
         """The cell map of ``sim``'s bodies as they are now and its floored solid fraction.
