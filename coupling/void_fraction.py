@@ -755,6 +755,8 @@ class VoidFraction:
         pos = np.ascontiguousarray(sph_pos, dtype=np.float64)
         rad = np.ascontiguousarray(radius, dtype=np.float64)
         first = np.ascontiguousarray(sph_first, dtype=np.int64)
+        if self.method == "kernel":  # product form: it needs none of the tables below
+            return build_kernel_map(pos, rad, first, 0.5 * self.kernel_width, g)
         counts_sph = np.diff(first)
         body = np.repeat(np.arange(first.shape[0] - 1, dtype=np.int64), counts_sph)
         per = g.periodic_flags
@@ -790,8 +792,6 @@ class VoidFraction:
             if empty.size:
                 raise ValueError(f"body {int(empty[0])} touches no cell (outside the mesh?)")
             return CellMap(start, cell, weight, g.n_cells)
-        if self.method == "kernel":
-            return build_kernel_map(pos, rad, first, 0.5 * self.kernel_width, g)
         counts = np.empty(pos.shape[0], dtype=np.int64)
         _divided_count(pos, rad, g.origin, 1.0 / g.spacing, self.perm.shape[1], counts)
         start = np.zeros(pos.shape[0] + 1, dtype=np.int64)
