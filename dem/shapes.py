@@ -27,6 +27,11 @@ right-handed) and scaled to the exact volume ``pi / 6``.
 Units: every length is relative to ``d``; multiply offsets and radii by ``d`` for metres,
 the volume by ``d**3`` and the inertia by ``rho * d**5`` (kg m^2).
 
+Runs never optimise: :func:`make_template` reads the gravel templates (k = 2 ... 64) from the
+shipped table ``dem/data/clump_templates.json`` (:mod:`dem.template_data`), because the
+optimisation is chaotic in the last bits of its input and would give another machine other
+clumps; :func:`build_template` is the optimisation that made the table.
+
 The spherical shape is always one sphere of radius 1/2 (one member is exact; more would only
 cost contact checks), whatever ``n_spheres`` asks. A gravel shape with ``n_spheres = 1`` is
 also the plain sphere (its errors against the ellipsoid are reported as for any ``k``).
@@ -41,6 +46,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from dem.shape_table import SHAPE_AXES, SHAPE_NAMES  # noqa: F401 (re-exported)
+from dem.template_data import load_record
 from dem.union_volume import (
     M_V,
     M_X,
@@ -74,6 +80,9 @@ _OUTER_PASSES = 3
 _FIRST_PASS_EVALUATIONS = 250
 _LATER_PASS_EVALUATIONS = 100
 _MULTI_START_MAX_K = 6  # up to this k two wider starts are tried as well
+_EXTRA_STARTS = 12  # further starts while the extents miss EXTENTS_TARGET
+EXTENTS_TARGET = 2e-3
+"""Largest relative extents error the layout search accepts without trying more starts."""
 _REPORT_COLUMNS = 400
 
 
@@ -331,15 +340,15 @@ class _LayoutOptimiser:
         )
         return res.x, int(res.nfev)
 
-    def start_sheets(self) -> list[tuple[float, float]]:
+    def start_sheets(self, every: bool = False) -> list[tuple[float, float]]:
         """Ellipses (x, y semi-axes) in z = 0 over which the start centres are spread.
 
-        Always the (slightly shrunk) focal ellipse; for small ``k`` also two wider ones,
-        because a nearly collinear start cannot reach ``b != c``.
+        Always the (slightly shrunk) focal ellipse; for small ``k`` (or ``every``) also two
+        wider ones, because a nearly collinear start cannot reach ``b != c``.
         """
         a, b, c = self.semi
         focal = (0.9 * math.sqrt(max(a * a - c * c, 0.0)), 0.9 * math.sqrt(max(b * b - c * c, 0.0)))
-        if self.k > _MULTI_START_MAX_K:
+        if self.k > _MULTI_START_MAX_K and not every:
             return [focal]
         return [focal, (0.5 * a, 0.5 * b), (0.7 * a, 0.7 * b)]
 
@@ -426,14 +435,24 @@ def _best_layout(axes: np.ndarray, k: int) -> tuple[np.ndarray, dict]:
     budgets = [_FIRST_PASS_EVALUATIONS] + [_LATER_PASS_EVALUATIONS] * (_OUTER_PASSES - 1)
     best = None
     evaluations = 0
-    for i, sheet in enumerate(opt.start_sheets()):
-        theta = opt.initial_layout(sheet, LAYOUT_SEED + 1000 * k + i).ravel()
+    sheets = opt.start_sheets()
+    # the usual starts, then (only while the extents miss their target) further seeded
+    # starts over all three sheets: some k end in a local minimum up to 3 % off the box
+    wider = opt.start_sheets(every=True)
+    starts = [(s, LAYOUT_SEED + 1000 * k + i) for i, s in enumerate(sheets)]
+    extra = [
+        (wider[j % len(wider)], LAYOUT_SEED + 1000 * k + 100 + j) for j in range(_EXTRA_STARTS)
+    ]
+    for i, (sheet, seed) in enumerate(starts + extra):
+        if i >= len(starts) and best[3] <= EXTENTS_TARGET:
+            break
+        theta = opt.initial_layout(sheet, seed).ravel()
         theta, _, nfev = opt.refine(theta, opt.initial_targets(), budgets)
         evaluations += nfev
-        score = _layout_score(theta.reshape(k, 4), axes)[0]
+        score, ext_err, _ = _layout_score(theta.reshape(k, 4), axes)
         if best is None or score < best[0]:
-            best = (score, theta, i)
-    _, theta, start = best
+            best = (score, theta, i, ext_err)
+    _, theta, start, _ = best
     return theta.reshape(k, 4), {"objective_evaluations": evaluations, "start": start}
 
 
@@ -463,6 +482,66 @@ ISOTROPY_TOL = 1e-12
 def make_template(name: str, n_spheres: int = 8) -> ClumpTemplate:
     """Clump template of a Table-2 shape built of ``n_spheres`` member spheres (cached).
 
+    The plain sphere (``"sphere"``, or any shape with ``n_spheres = 1``) is computed; every
+    gravel template with ``k >= 2`` members is read from the shipped table
+    (:mod:`dem.template_data`), so the same scene is the same physics on every machine (the
+    layout optimisation itself is chaotic in the last bits, see there).
+
+    Parameters
+    ----------
+    name : str
+        One of ``SHAPE_NAMES``.
+    n_spheres : int, optional
+        Number of member spheres ``k`` in [1, 64] (``"sphere"`` is always one sphere).
+
+    Returns
+    -------
+    ClumpTemplate
+        Template relative to ``d``; ``report`` as in :func:`build_template`, plus
+        ``source`` (``"computed"`` or ``"shipped"``).
+    """
+    name, k = _check_request(name, n_spheres)
+    if name == "sphere" or k == 1:
+        t = build_template(name, k)
+        t.report["source"] = "computed"
+        return t
+    t0 = time.perf_counter()
+    rec = load_record(name, k)
+    report = {
+        key: tuple(value) if isinstance(value, list) else value
+        for key, value in rec["report"].items()
+    }
+    report["optimise_seconds"] = report.pop("build_seconds", None)
+    report["source"] = "shipped"
+    report["build_seconds"] = time.perf_counter() - t0
+    return ClumpTemplate(
+        name=name,
+        n_spheres=len(rec["sphere_radii"]),
+        sphere_offsets=_readonly(rec["sphere_offsets"]),
+        sphere_radii=_readonly(rec["sphere_radii"]),
+        volume=float(rec["volume"]),
+        inertia=_readonly(rec["inertia"]),
+        extents=_readonly(rec["extents"]),
+        volume_error=float(rec["volume_error"]),
+        report=report,
+    )
+
+
+def _check_request(name, n_spheres) -> tuple[str, int]:
+    if name not in SHAPE_AXES:
+        raise ValueError(f"unknown shape {name!r}; choose one of {SHAPE_NAMES}")
+    k = int(n_spheres)
+    if k < 1 or k != n_spheres:
+        raise ValueError(f"n_spheres must be a positive integer, got {n_spheres!r}")
+    return name, k
+
+
+def build_template(name: str, n_spheres: int = 8) -> ClumpTemplate:
+    """Optimise the clump template of a Table-2 shape with ``n_spheres`` members (seconds).
+
+    Used to generate the shipped table (:mod:`dem.template_rebuild`); runs use
+    :func:`make_template`, which loads that table.
+
     Parameters
     ----------
     name : str
@@ -485,11 +564,7 @@ def make_template(name: str, n_spheres: int = 8) -> ClumpTemplate:
         volumes over the union volume), ``min_radius``, ``offdiag_inertia`` (largest
         off-diagonal inertia over the largest moment), ``build_seconds``.
     """
-    if name not in SHAPE_AXES:
-        raise ValueError(f"unknown shape {name!r}; choose one of {SHAPE_NAMES}")
-    k = int(n_spheres)
-    if k < 1 or k != n_spheres:
-        raise ValueError(f"n_spheres must be a positive integer, got {n_spheres!r}")
+    name, k = _check_request(name, n_spheres)
     t0 = time.perf_counter()
     axes = np.array(SHAPE_AXES[name], dtype=np.float64)
     info: dict = {}

@@ -15,6 +15,9 @@ from coupling.config import load_scene
 from coupling.coupled_driver import CoupledRun
 from coupling.dem_driver import DemRun
 
+SHIPPED_MARGIN = 0.95
+"""A limit that a shipped scene's explicit value may reach at most this fraction of."""
+
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
 PARTICLE_SCENES = sorted(
     p
@@ -33,6 +36,10 @@ def test_scene_passes_the_checks_before_computing(path, tmp_path):
     run = CoupledRun(scene, tmp_path / "run") if scene.fluid == "coupled" else None
     dem = DemRun(scene, tmp_path / "dem")
     assert 0.0 < dem.dt <= dem.dt_limit.dt_safe * (1.0 + 1e-12) or scene.time.allow_unsafe_dt
+    if scene.time.dt is not None:
+        # a step written in a shipped scene keeps a margin from its limit ("auto" is the
+        # limit itself, recomputed on each machine from the shipped templates)
+        assert dem.dt <= SHIPPED_MARGIN * dem.dt_limit.dt_safe, dem.dt_limit.describe()
     assert not (tmp_path / "run").exists() and not (tmp_path / "dem").exists()
     if run is not None:
         # the macro step holds a whole number of DEM steps, no longer than the scene's

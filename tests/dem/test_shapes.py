@@ -309,3 +309,92 @@ def test_sphere_template_is_exactly_isotropic():
     assert t.inertia[0] == pytest.approx(0.1 * np.pi / 6.0, rel=1e-12)
     g = make_template("gravel1", 5)  # a gravel's moments stay distinct
     assert len(set(g.inertia.tolist())) == 3
+
+
+# --- the shipped template table ------------------------------------------------------------
+
+SHIPPED_K = range(2, 65)
+EXTENTS_BOUND = {2: 0.25, 3: 0.015}
+"""Largest relative extents error of the shipped templates by k (2.5e-3 from k = 4 on):
+two spheres cannot have three different axes, three only nearly."""
+
+
+def test_gravel_templates_are_read_from_the_shipped_table():
+    """Runs load the templates (same physics on every machine); they are not optimised."""
+    from dem.template_data import DATA_FILE, load_record
+
+    assert DATA_FILE.is_file()
+    for name in GRAVELS:
+        for k in (2, 5, 12, 64):
+            t = make_template(name, k)
+            rec = load_record(name, k)
+            assert t.report["source"] == "shipped"
+            # the exact floats of the file, bit for bit
+            assert t.sphere_offsets.tolist() == rec["sphere_offsets"]
+            assert t.sphere_radii.tolist() == rec["sphere_radii"]
+            assert t.inertia.tolist() == rec["inertia"]
+    assert make_template("sphere", 1).report["source"] == "computed"
+
+
+def test_every_shipped_template_has_the_mass_properties_of_its_members():
+    """Each of the 4 x 63 records: the union of its members has volume pi/6, its centroid at
+    0 and the shipped principal moments, the box of the members is the shipped extents, and
+    the construction targets hold (the checks a rebuild on any machine must pass too)."""
+    from dem.template_data import load_record
+
+    for name in GRAVELS:
+        axes = np.array(SHAPE_AXES[name])
+        for k in SHIPPED_K:
+            rec = load_record(name, k)
+            c = np.array(rec["sphere_offsets"])
+            r = np.array(rec["sphere_radii"])
+            assert c.shape == (k, 3) and r.shape == (k,)
+            vol, cen, inertia = union_mass_properties(c, r)
+            scale = np.abs(np.diag(inertia)).max()
+            assert vol == pytest.approx(TARGET_VOLUME, rel=1e-10), (name, k)
+            assert np.linalg.norm(cen) < 1e-10
+            np.testing.assert_allclose(np.diag(inertia), rec["inertia"], rtol=1e-9)
+            assert np.abs(inertia - np.diag(np.diag(inertia))).max() < 1e-8 * scale
+            box = (c + r[:, None]).max(axis=0) - (c - r[:, None]).min(axis=0)
+            np.testing.assert_allclose(box, rec["extents"], rtol=1e-12)
+            assert r.min() >= 0.15 - 1e-12
+            ext_err = np.abs(box / axes - 1.0).max()
+            assert ext_err == pytest.approx(rec["report"]["max_extents_error"], rel=1e-9)
+            assert ext_err < EXTENTS_BOUND.get(k, 2.5e-3), (name, k, ext_err)
+
+
+def test_a_rebuild_meets_the_shipped_targets():
+    """The optimiser that made the table still makes templates of the same quality.
+
+    Its members are not compared bit for bit: the fit is chaotic in the last bits of its
+    input (axes scaled by 1 + 1e-13 move members by up to 0.9 d), so only the machine and
+    library versions that wrote the table reproduce it exactly (``python -m
+    dem.template_rebuild --check`` reports the difference there)."""
+    from dem.shapes import build_template
+    from dem.template_data import load_record
+
+    for name, k in (("gravel2", 5), ("gravel4", 8)):
+        fresh = build_template(name, k)
+        shipped = load_record(name, k)["report"]
+        assert fresh.volume_error < 1e-9
+        assert fresh.report["max_extents_error"] < 2e-3
+        assert fresh.report["min_radius"] >= 0.15 - 1e-12
+        # the shape error within the column grid's resolution of the shipped one
+        assert fresh.report["symdiff_fraction"] == pytest.approx(
+            shipped["symdiff_fraction"], abs=0.02
+        )
+
+
+def test_a_foreign_or_missing_template_table_is_refused(tmp_path):
+    from dem.template_data import TemplateDataError, load_record
+
+    with pytest.raises(TemplateDataError, match="missing"):
+        load_record("gravel1", 5, tmp_path / "none.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "other"}')
+    with pytest.raises(TemplateDataError, match="not a gravelfoam-clump-templates"):
+        load_record("gravel1", 5, bad)
+    from dem.template_data import DATA_FILE
+
+    with pytest.raises(TemplateDataError, match="no shipped clump template"):
+        load_record("gravel1", 65, DATA_FILE)
