@@ -64,6 +64,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dem.quaternion import quaternions_from_matrices
+
 GRAVITY = 9.81
 """Gravitational acceleration (m/s2), along -z."""
 
@@ -1033,20 +1035,7 @@ def fit_rigid_poses(
     origins = centre_world - np.einsum("bij,j->bi", rot, centre_body)
     fitted = origins[:, None, :] + np.einsum("bij,kj->bki", rot, offsets)
     residual = float(np.linalg.norm(fitted - members, axis=2).max())
-    return origins, _matrix_to_quaternion(rot), residual
-
-
-def _matrix_to_quaternion(rot: np.ndarray) -> np.ndarray:
-    """Unit quaternions (w, x, y, z), shape (n, 4), of rotation matrices, shape (n, 3, 3)."""
-    w = 0.5 * np.sqrt(np.maximum(0.0, 1.0 + rot[:, 0, 0] + rot[:, 1, 1] + rot[:, 2, 2]))
-    x = 0.5 * np.sqrt(np.maximum(0.0, 1.0 + rot[:, 0, 0] - rot[:, 1, 1] - rot[:, 2, 2]))
-    y = 0.5 * np.sqrt(np.maximum(0.0, 1.0 - rot[:, 0, 0] + rot[:, 1, 1] - rot[:, 2, 2]))
-    z = 0.5 * np.sqrt(np.maximum(0.0, 1.0 - rot[:, 0, 0] - rot[:, 1, 1] + rot[:, 2, 2]))
-    x = np.copysign(x, rot[:, 2, 1] - rot[:, 1, 2])
-    y = np.copysign(y, rot[:, 0, 2] - rot[:, 2, 0])
-    z = np.copysign(z, rot[:, 1, 0] - rot[:, 0, 1])
-    quat = np.stack([w, x, y, z], axis=1)
-    return quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    return origins, quaternions_from_matrices(rot), residual
 
 
 def make_settled_clump_bed(

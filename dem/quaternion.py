@@ -97,6 +97,52 @@ def rotation_matrix(q):
     )
 
 
+def quaternions_from_matrices(rot):
+    """Unit quaternions (w, x, y, z), shape (n, 4), ``w >= 0``, of rotations (n, 3, 3).
+
+    Shepperd's method: the largest of ``|w|, |x|, |y|, |z|`` comes from a square root of
+    the trace form, the other three from sums and differences of off-diagonal entries
+    divided by it. Taking every component from its own square root would lose half the
+    digits of a component near 0 (``sqrt(1e-16) = 1e-8``); this way each is good to a few
+    ulps of the matrix.
+
+    Parameters
+    ----------
+    rot : array_like, shape (n, 3, 3) or (3, 3)
+        Proper rotation matrices, body to world.
+    """
+    r = np.asarray(rot, dtype=np.float64).reshape(-1, 3, 3)
+    r00, r11, r22 = r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]
+    tr = r00 + r11 + r22
+    pick = np.argmax(np.stack([tr, r00, r11, r22], axis=1), axis=1)
+    d21 = r[:, 2, 1] - r[:, 1, 2]
+    d02 = r[:, 0, 2] - r[:, 2, 0]
+    d10 = r[:, 1, 0] - r[:, 0, 1]
+    s01 = r[:, 0, 1] + r[:, 1, 0]
+    s02 = r[:, 0, 2] + r[:, 2, 0]
+    s12 = r[:, 1, 2] + r[:, 2, 1]
+    q = np.empty((r.shape[0], 4))
+    big = 0.5 * np.sqrt(
+        np.maximum(1.0 + np.stack([tr, 2 * r00 - tr, 2 * r11 - tr, 2 * r22 - tr], axis=1), 0.0)
+    )
+    b = big[np.arange(r.shape[0]), pick]
+    f = 0.25 / b
+    rows = [
+        (d21, d02, d10),  # w largest: x, y, z
+        (d21, s01, s02),  # x largest: w, y, z
+        (d02, s01, s12),  # y largest: w, x, z
+        (d10, s02, s12),  # z largest: w, x, y
+    ]
+    slots = [(1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2)]
+    for case in range(4):
+        m = pick == case
+        q[m, case] = b[m]
+        for slot, vals in zip(slots[case], rows[case], strict=True):
+            q[m, slot] = vals[m] * f[m]
+    q[q[:, 0] < 0.0] *= -1.0
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
 def random_unit_quaternions(n, rng):
     """Uniformly distributed random orientations, shape (n, 4), from a numpy Generator."""
     u1, u2, u3 = rng.random((3, n))

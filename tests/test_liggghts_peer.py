@@ -125,7 +125,9 @@ def test_fit_rigid_poses_recovers_a_known_rotation():
     origins, quats, residual = peer.fit_rigid_poses(np.vstack([members, members]), offsets)
     assert residual < 1e-15
     np.testing.assert_allclose(origins[1], origin, atol=1e-15)
-    np.testing.assert_allclose(quats[0] * np.sign(quats[0, 0]), quat, atol=1e-12)
+    # Shepperd's conversion keeps the zero component to a few ulps (one square root per
+    # component left ~1e-8 there, machine-dependent); 1e-10 is far above round-off
+    np.testing.assert_allclose(quats[0] * np.sign(quats[0, 0]), quat, atol=1e-10)
 
 
 def test_command_is_a_list_with_mpi_for_two_ranks():
