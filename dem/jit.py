@@ -6,8 +6,9 @@ Both cache their machine code on disk so test runs and scene runs start quickly.
 Numba's cache is keyed on the modification time of the file that defines a kernel only, so a
 kernel that inlines a function from another file (every wall and pair loop inlines
 :func:`dem.contact.contact_force`) would keep stale machine code after that other file
-changed. The cache therefore lives in a folder named by a hash of the whole ``dem`` source
-tree: any change to any DEM file starts a fresh cache.
+changed. The cache therefore lives in a folder named by a hash of every file that defines or
+inlines a kernel (:func:`kernel_sources`: all of ``dem`` and the kernel files of the other
+packages): any change to any of them starts a fresh cache.
 
 It also picks Numba's threading layer (see below).
 """
@@ -19,11 +20,38 @@ from pathlib import Path
 import numba
 from numba import njit
 
+PROJECT_PACKAGES = ("dem", "coupling", "postprocess")
+"""The project's packages, side by side in one folder (checkout or site-packages)."""
 
-def _source_hash():
+
+def kernel_sources(root=None):
+    """Every source file whose change can change compiled kernels, sorted, shape (n,) of Path.
+
+    All of :mod:`dem` (recursively), and each file of the other project packages that
+    mentions ``numba`` or ``dem.jit``: those define kernels, and a kernel inlines kernels of
+    other files (the void-fraction kernels inline ``coupling/cell_index.py``).
+
+    Parameters
+    ----------
+    root : Path, optional
+        Folder that holds the packages (default: the one this file's package sits in).
+    """
+    root = Path(__file__).resolve().parent.parent if root is None else Path(root)
+    files = sorted((root / "dem").rglob("*.py"))
+    for name in PROJECT_PACKAGES[1:]:
+        for path in sorted((root / name).rglob("*.py")):
+            text = path.read_text(encoding="utf-8", errors="replace")
+            if "numba" in text or "dem.jit" in text:
+                files.append(path)
+    return files
+
+
+def source_hash(root=None):
+    """Hex digest (16 characters) of the paths and bytes of :func:`kernel_sources`."""
+    root = Path(__file__).resolve().parent.parent if root is None else Path(root)
     digest = hashlib.sha1()
-    for path in sorted(Path(__file__).parent.glob("*.py")):
-        digest.update(path.name.encode())
+    for path in kernel_sources(root):
+        digest.update(path.relative_to(root).as_posix().encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:16]
 
@@ -35,7 +63,7 @@ def _cache_dir():
         base = repo_build / "numba-cache"
         if not os.access(repo_build.parent, os.W_OK):
             base = Path.home() / ".cache" / "gravelfoam" / "numba"
-    return str(Path(base) / _source_hash())
+    return str(Path(base) / source_hash())
 
 
 numba.config.CACHE_DIR = _cache_dir()
