@@ -1,56 +1,13 @@
-"""File-based exchange protocol between the DEM (Python) and the coupled OpenFOAM solver.
+"""File-based exchange between the DEM (Python) and the coupled OpenFOAM solver demInterFoam.
 
-Exchange folder ``E`` (default ``<case>/exchange``; the solver reads it from
-``constant/couplingProperties``, key ``exchangeDir``) has two sub-folders: ``E/to_fluid``
-(DEM writes, solver reads) and ``E/to_dem`` (solver writes, DEM reads). A message for macro
-step ``n`` in a folder ``F`` is
+Once per macro step each side writes one message into its sub-folder of the exchange folder:
+the DEM ``to_fluid`` (alphaSolid, Us, Ksl), the solver ``to_dem`` (U, p, gradp, alpha.water;
+resolved mode adds solidForcing, and forceDensity with the penalty forcing). A message is the
+channel's data file ``fields.bin`` (float64, rewritten in place) and a JSON header written
+last; the reader deletes the header as its receipt, and a named pipe wakes it. This module
+holds both channels (:class:`ExchangeChannel`) and each side's endpoints.
 
-* ``F/fields.bin``: the fields one after another in the order the header lists them, each
-  raw little-endian float64 in the cell order of the undecomposed mesh, C order, shape
-  ``(n_cells,)`` for scalars and ``(n_cells, 3)`` for vectors; the order is the channel's
-  (required fields as listed below, then optional ones). The channel's one data file is
-  rewritten in place by every message (``pwrite``, cut to the message's size): a file made,
-  renamed and deleted per message cost about 60 us here, the bytes of a 4,800-cell vector
-  4 us;
-* ``F/step.<n:08d>.json``, written LAST::
-
-      {"step": n, "time": t_n, "end_time": t_n+1, "n_cells": N,
-       "fields": {"alphaSolid": [N], "Us": [N, 3], "Ksl": [N]}, "command": "advance"}
-
-  ``command`` is ``"advance"`` or ``"stop"``; ``end_time`` appears only in ``to_fluid``, and
-  so does ``"write": true``, which asks the solver to write its time folder at ``end_time``
-  (before its ``to_dem`` message of that time: once that message is seen, the folder is
-  complete).
-
-The header is written as ``<name>.tmp`` and renamed, after the data, so a visible header
-means the whole message is there. The reader looks for the header until a timeout, checks
-the step number (another step present while ``n`` is missing is an out-of-order error),
-checks the field sizes, reads the fields, and deletes the header: that is its receipt. The
-protocol alternates (each side writes its next message only after reading the peer's
-answer to its last), so the data file is never rewritten while it is read; a writer that
-still finds one of its own headers unread refuses to write (:class:`ExchangeFormatError`).
-While waiting the reader polls the peer process; if the peer died,
-:class:`~coupling.errors.ExchangePeerDied` quotes its log tail.
-
-Wake-up: each channel folder holds a named pipe ``F/wake.fifo``; after renaming a header
-the writer puts one byte into it, and a waiting reader blocks on the pipe (``poll``) instead
-of sleeping, so it sees a message a fraction of a millisecond after it lands. The pipe is only a
-hint: the header file stays the message, stale bytes cost one extra look, and a reader whose
-pipe cannot be made (or a writer that never signals) falls back to looking every tenth of
-the time waited so far (at least 1 ms, at most 50 ms: at most 10 % + 1 ms late). Both sides
-open the pipe read-write and non-blocking (Linux), so neither open nor write ever blocks
-and the pipe's buffer outlives a peer that has not opened it yet.
-
-Fields: ``to_fluid`` carries ``alphaSolid`` (solid volume fraction, -), ``Us`` (solid
-velocity, m/s) and ``Ksl`` (momentum-exchange coefficient, kg m^-3 s^-1); ``to_dem`` carries
-``U`` (m/s), ``p`` (Pa, total pressure incl. hydrostatic), ``gradp`` (Pa/m), ``alpha.water``
-(-) and, in resolved mode, ``solidForcing`` (the direct forcing's force on the solid per
-unit solid volume, mean over the macro step, N m^-3; ``forceDensity``, -grad p + div tau,
-instead with the solver's legacy ``resolvedForcing penalty``).
-
-Sequence: the solver writes ``to_dem`` step 0 (fields at t0); then for each n it reads
-``to_fluid`` step n, advances to ``end_time`` and writes ``to_dem`` step n+1 (or, on
-``"stop"``, writes its time folder and exits 0).
+The protocol: docs/exchange_protocol.md
 """
 
 from __future__ import annotations

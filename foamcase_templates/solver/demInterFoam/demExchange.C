@@ -1,5 +1,5 @@
 /*---------------------------------------------------------------------------*\
-    gravelfoam: demExchange -- see demExchange.H for the protocol
+    gravelfoam: demExchange -- protocol: docs/exchange_protocol.md
 \*---------------------------------------------------------------------------*/
 
 #include "demExchange.H"

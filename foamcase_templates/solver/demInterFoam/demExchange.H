@@ -3,29 +3,14 @@
 
 Description
     File-based exchange between demInterFoam and the DEM, one message per
-    macro step (the protocol of gravelfoam's coupling/exchange.py):
+    macro step and direction in exchangeDir: the solver writes to_dem (U, p,
+    gradp, alpha.water, and in resolved mode solidForcing [, forceDensity]),
+    the DEM writes to_fluid (alphaSolid, Us, Ksl).  A message is the channel's
+    data file fields.bin (float64, rewritten in place) and a JSON header
+    written last, deleted by the reader as its receipt; a named pipe wakes the
+    reader.
 
-      <dir>/to_fluid/fields.bin            DEM -> fluid (alphaSolid, Us, Ksl)
-      <dir>/to_dem/fields.bin              fluid -> DEM (U, p, gradp, ...)
-      <dir>/<side>/step.<n:08d>.json       header, written last
-
-    A data file holds the message's fields one after another, in the order
-    the header lists them; each message rewrites it in place.  The reader
-    deletes the header once it has read the data (its receipt); the sides
-    alternate, so the data is never rewritten while it is read.
-
-    A to_fluid header may carry "write": true: the solver then writes its
-    time folder at the end of that macro step, before its to_dem message.
-
-    Binary files are raw little-endian float64 in cell order, C order:
-    shape (nCells) for scalars and (nCells, 3) for vectors.  A header is
-    written as <name>.tmp and renamed.  After renaming a header the writer puts
-    one byte into the folder's named pipe <dir>/<side>/wake.fifo; the reader
-    waits on that pipe (poll), so it sees a message as soon as it lands.  The
-    pipe is a hint only: the reader looks for the header at least every tenth
-    of the time waited so far (1-50 ms), as it does without a pipe.  It then
-    checks the step number, reads the data and deletes the header.  It aborts when
-    nothing arrives within the timeout or when its parent process has died.
+    The protocol: docs/exchange_protocol.md (gravelfoam repository)
 
 \*---------------------------------------------------------------------------*/
 

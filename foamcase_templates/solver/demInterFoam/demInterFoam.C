@@ -9,7 +9,7 @@ Description
       mode static    alphaSolid, Us, Ksl read once from the start time folder
                      (porous blocks, validation);
       mode exchange  long-lived process meeting the DEM every macro step in
-                     exchangeDir (protocol in demExchange.H).
+                     exchangeDir (protocol: docs/exchange_protocol.md).
 
     Coupled modes use the fluid fraction eps = max(1 - alphaSolid, epsMin) in
     continuity (in exchange mode alphaSolid is interpolated linearly in time over
