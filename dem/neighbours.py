@@ -5,6 +5,12 @@ in CSR form: ``row_start`` (S + 1,) and ``neighbours`` (P,), j ascending within 
 It is rebuilt when some sphere has moved more than half the skin since the last build, so
 no contact can be missed in between. Periodicity along y uses the minimum image.
 
+Which cells a sphere scans (:func:`cell_offsets`): along a non-periodic axis the cells -1, 0
+and +1 from its own that exist, whatever the number of cells (with 2 cells a half-list pair
+whose lower-index sphere sits in the upper cell needs the offset -1); along the periodic
+axis -1, 0, +1 modulo the count when there are 3 cells or more, else each of the 1 or 2
+cells exactly once (offsets -1 and +1 name the same cell there).
+
 The contact history of the old list is carried to the new one by a merge of the two sorted
 rows (history of pairs that are no longer listed is dropped: they are apart by more than
 the skin, so their springs were already zero).
@@ -30,6 +36,29 @@ def _cell_of(x, y, z, lower, inv_cell, n_cells, period_y):
     cy = min(max(cy, 0), n_cells[1] - 1)
     cz = min(max(cz, 0), n_cells[2] - 1)
     return cx, cy, cz
+
+
+@kernel
+def cell_offsets(n, periodic):
+    """Range of cell offsets to scan along one axis (see the module docstring).
+
+    Parameters
+    ----------
+    n : int
+        Number of cells along the axis (>= 1).
+    periodic : bool
+        Whether the axis is periodic.
+
+    Returns
+    -------
+    tuple of int
+        (first, last) offsets, inclusive: (-1, 1), or (0, n - 1) along a periodic axis of
+        fewer than 3 cells. Along a non-periodic axis the caller skips the cells that do not
+        exist.
+    """
+    if periodic and n < 3:
+        return 0, n - 1
+    return -1, 1
 
 
 @kernel
@@ -88,8 +117,33 @@ def _scan_pairs(
     count_only,
     counts,
 ):
+    """One pass over the cells around every sphere: count its row, or fill it (sorted).
+
+    Parameters
+    ----------
+    sph_pos : ndarray, shape (S, 3)
+        Sphere centres, m.
+    sph_radius : ndarray, shape (S,)
+        Radii, m.
+    sph_body : ndarray, shape (S,)
+        Body of each sphere (pairs of one body are not listed).
+    lower, inv_cell, n_cells, period_y
+        The cell grid (:func:`bin_spheres`).
+    skin : float
+        Verlet skin, m.
+    cell_start, cell_items : ndarray
+        The cell list of the same positions (:func:`bin_spheres`).
+    row_start : ndarray, shape (S + 1,), int64
+        Row offsets (read in the fill pass only).
+    neighbours : ndarray, shape (P,), int32
+        Output of the fill pass: the partners j > i of each row, ascending.
+    count_only : bool
+        True for the counting pass.
+    counts : ndarray, shape (S,), int64
+        Output of the counting pass: the row lengths.
+    """
     n = sph_pos.shape[0]
-    ny_off = 3 if n_cells[1] >= 3 else n_cells[1]
+    oy_lo, oy_hi = cell_offsets(n_cells[1], period_y > 0.0)
     for i in prange(n):
         xi = sph_pos[i, 0]
         yi = sph_pos[i, 1]
@@ -103,8 +157,7 @@ def _scan_pairs(
             z_c = cz + oz
             if z_c < 0 or z_c >= n_cells[2]:
                 continue
-            for oy_i in range(ny_off):
-                oy = oy_i - 1 if ny_off == 3 else oy_i
+            for oy in range(oy_lo, oy_hi + 1):
                 y_c = cy + oy
                 if period_y > 0.0:
                     y_c = y_c % n_cells[1]

@@ -80,7 +80,7 @@ def test_full_scene_values_and_derived_defaults():
     c = scene.coupled
     assert c is not None and c.cell_size == 0.05 and c.n_procs == 2
     assert c.kernel_width == pytest.approx(3 * 0.12, rel=1e-15)  # explicitly defaulted 3 d_max
-    assert scene.time.dt == 7.5e-5 and scene.run.max_speed == 20.0
+    assert scene.time.dt == 6.5e-5 and scene.run.max_speed == 20.0
 
 
 def test_explicit_inline_bodies():

@@ -8,7 +8,8 @@ one thread per cell then sorts its (short) range, so the order is the same on ev
 Neighbour list: a full list (pair i-j in the rows of both i and j) of fixed width K, stored
 sphere-last so that the threads of a warp read neighbouring addresses: the row of sphere i
 is ``nbr[:n_nbr[i], i]``, ascending, and holds every sphere within the skin of sphere i (the
-same criterion as :func:`dem.neighbours._scan_pairs`). A row longer than K is counted, not
+same criterion and the same cells scanned as :func:`dem.neighbours._scan_pairs`, see
+:func:`dem.neighbours.cell_offsets`). A row longer than K is counted, not
 written, and reported through ``flags[FLAG_OVERFLOW]`` (the longest row), so the caller can
 widen the list and build again. The history of contact i-j lives at ``hist[p, :, i]`` for
 the slot p of j, together with j's id (``key[p, i]``, the body id, which a spatial sort does
@@ -21,7 +22,7 @@ from numba import cuda
 
 from dem.cuda.scan import inclusive_scan
 from dem.cuda.target import DEFAULT_BLOCK, blocks, device_function, fill
-from dem.neighbours import _cell_of
+from dem.neighbours import _cell_of, cell_offsets
 
 #: ``flags`` entries (int64 device array of length 4).
 FLAG_REBUILD = 0  # 1 when some sphere moved more than half the skin
@@ -29,6 +30,7 @@ FLAG_OVERFLOW = 1  # longest neighbour row of the last build when it exceeded th
 FLAG_FAULT = 2  # 1 + index of a sphere whose speed broke the bound (0: none)
 
 cell_of_point = device_function(_cell_of)
+scan_offsets = device_function(cell_offsets)
 
 
 @cuda.jit(device=True)
@@ -176,13 +178,12 @@ def find_neighbours(
     cx, cy, cz = cell_of_point(xi, yi, zi, lower, inv_cell, n_cells, period_y)
     width = nbr.shape[0]
     k = 0
-    ny_off = 3 if n_cells[1] >= 3 else n_cells[1]
+    oy_lo, oy_hi = scan_offsets(n_cells[1], period_y > 0.0)
     for oz in range(-1, 2):
         z_c = cz + oz
         if z_c < 0 or z_c >= n_cells[2]:
             continue
-        for oy_i in range(ny_off):
-            oy = oy_i - 1 if ny_off == 3 else oy_i
+        for oy in range(oy_lo, oy_hi + 1):
             y_c = cy + oy
             if period_y > 0.0:
                 y_c = y_c % n_cells[1]

@@ -1,13 +1,25 @@
-"""Neighbour list against brute force, across the periodic boundary and after rebuilds."""
+"""Neighbour list against brute force, across the periodic boundary and after rebuilds,
+and on every grid of 1 to 4 cells per axis (periodic y or not)."""
+
+import importlib.util
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from dem.material import ContactMaterial
-from dem.neighbours import VerletList
+from dem.neighbours import VerletList, cell_offsets
 from dem.shapes import make_template
 from dem.simulation import Simulation
 from dem.state import build_bodies, sphere_template
+
+# the suite imports in importlib mode (test folders are not on sys.path): load the shared
+# cloud helpers from their path
+_spec = importlib.util.spec_from_file_location(
+    "dem_neighbour_cases", Path(__file__).with_name("neighbour_cases.py")
+)
+cases = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(cases)
 
 
 def _brute_pairs(pos, radius, body, skin, period_y):
@@ -46,6 +58,53 @@ def test_verlet_list_equals_brute_force(periodic):
     for row in range(n):  # rows are sorted
         seg = nl.neighbours[nl.row_start[row] : nl.row_start[row + 1]]
         assert np.all(np.diff(seg) > 0)
+
+
+@pytest.mark.parametrize("periodic", [False, True], ids=["walled_y", "periodic_y"])
+def test_verlet_list_equals_brute_force_on_every_small_grid(periodic):
+    """Every grid of 1 to 4 cells along x, y and z (64 grids): the half list of a dense
+    polydisperse cloud with clump members equals brute force (same-body pairs excluded).
+
+    With 2 cells along a non-periodic axis the old scan (offsets 0 and +1 only along y)
+    dropped the pairs whose lower-index sphere sat in the upper cell."""
+    failures = []
+    n_pairs = 0
+    for k, n_cells in enumerate(cases.every_count()):
+        c = cases.dense_cloud(100 + k, n_cells, periodic, n_bodies=160, max_members=4)
+        pos, radius, body = c["pos"], c["radius"], c["body"]
+        skin = cases.SKIN
+        nl = VerletList(c["lower"], c["upper"], 2 * radius.max(), skin, c["period"], 3)
+        cases.grid_for(nl, n_cells, c["lower"], c["upper"])
+        nl.build(pos, radius, body)
+        expected = cases.brute_pairs(pos, radius, body, skin, c["period"])
+        listed = _listed_pairs(nl)
+        if listed != expected:
+            failures.append((n_cells, len(expected - listed), len(listed - expected)))
+        n_pairs += len(expected)
+        rows = np.repeat(np.arange(pos.shape[0]), np.diff(nl.row_start))
+        assert np.all((np.diff(nl.neighbours) > 0) | (np.diff(rows) > 0))  # rows sorted
+    assert not failures, f"(cells, missed pairs, extra pairs): {failures}"
+    assert n_pairs > 64 * 300  # dense: hundreds of pairs per grid
+
+
+def test_cell_offsets_visit_each_existing_cell_once():
+    """The offsets scanned along one axis reach every cell within one of a sphere's own, each
+    once (modulo the count along a periodic axis)."""
+    for n in range(1, 7):
+        for periodic in (False, True):
+            lo, hi = cell_offsets(n, periodic)
+            for c in range(n):
+                seen = [c + o for o in range(lo, hi + 1)]
+                if periodic:
+                    seen = [s % n for s in seen]
+                else:
+                    seen = [s for s in seen if 0 <= s < n]
+                want = (
+                    {(c + o) % n for o in (-1, 0, 1)}
+                    if periodic
+                    else {s for s in (c - 1, c, c + 1) if 0 <= s < n}
+                )
+                assert sorted(seen) == sorted(want), (n, periodic, c, seen)
 
 
 def test_contacts_match_brute_force_during_a_run_with_sorting_and_clumps():
@@ -117,3 +176,53 @@ def test_history_survives_a_sorting_rebuild():
     a = sim.snapshot()["velocity"]
     c = other.snapshot()["velocity"]
     assert np.max(np.abs(a - c)) < 1e-9 * np.max(np.abs(a)) + 1e-12
+
+
+def test_dry_collapse_in_a_two_cell_walled_slice_creates_no_energy():
+    """The issue's symptom at small scale: a block of 180 spheres collapsing in a walled
+    slice two cells wide (y) under gravity. With contacts missed by the list, spheres pass
+    into each other until a rebuild finds them deep in overlap and the repulsion creates
+    energy (the old scan: +1.7 times the initial energy within 0.15 s). With every pair found,
+    kinetic + potential + elastic energy only falls (restitution 0.5, friction 0.4)."""
+    from dem.material import safe_time_step
+    from dem.walls import Wall
+
+    rng = np.random.default_rng(4)
+    d_max = 6e-3
+    skin = 0.1 * d_max
+    width = 2.5 * (d_max + skin)  # two cells across y
+    length, height, a = 0.08, 0.12, 6.2e-3
+    xs = np.arange(0.5 * a, 0.035, a)
+    ys = np.arange(0.5 * a, width - 0.5 * a + 1e-12, a)
+    zs = np.arange(0.5 * a, 0.09, a)
+    pos = np.array(np.meshgrid(xs, ys, zs, indexing="ij")).reshape(3, -1).T
+    pos += rng.uniform(-2e-4, 2e-4, pos.shape)
+    n = len(pos)
+    d = rng.uniform(4e-3, d_max, n)
+    d[0] = d_max
+    mat = ContactMaterial(2650.0, 5e6, 0.3, restitution=0.5, friction=0.4, wall_friction=0.4)
+    b, s = build_bodies(pos, d, np.zeros(n, int), [sphere_template()], mat.density)
+    dt = safe_time_step(mat, 2e-3, mat.density * np.pi / 6 * 4e-3**3, 2.0).dt_safe
+    walls = [
+        Wall("floor", "plane", (0, 0, 0), (0, 0, 1)),
+        Wall("x0", "plane", (0, 0, 0), (1, 0, 0)),
+        Wall("x1", "plane", (length, 0, 0), (-1, 0, 0)),
+        Wall("y0", "plane", (0, 0, 0), (0, 1, 0)),
+        Wall("y1", "plane", (0, width, 0), (0, -1, 0)),
+    ]
+    sim = Simulation(
+        b, s, mat, dt, np.zeros(3), (length, width, height), walls=walls, skin=skin,
+        sort_every=5,
+    )  # fmt: skip
+    assert sim.neighbours.n_cells[1] == 2
+
+    def energy():
+        return sim.kinetic_energy() + sim.potential_energy() + sim.elastic_energy()
+
+    e = [energy()]
+    for k in range(30):
+        sim.run_until((k + 1) * 0.005)
+        e.append(energy())
+    rise = np.diff(e).max()
+    assert rise < 1e-3 * e[0], f"energy rose by {rise / e[0]:.3g} of the initial energy"
+    assert e[-1] < 0.95 * e[0]  # the block did collapse (and dissipate)
