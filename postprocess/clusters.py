@@ -11,6 +11,12 @@ body graph (``scipy.sparse.csgraph.connected_components``).
 Default gap: 10 % of the smallest body diameter, large enough for bodies resting on each other
 (overlaps and numerical noise of a few per mille of d) and small enough that a particle that
 rolled away along the floor is not part of the pile.
+
+Periodic y (a periodic slice of a wide channel): with ``period_y = (y0, L)`` the spheres are
+wrapped into ``[y0, y0 + L)`` and those within the search reach of either side get an image
+shifted by ``-+L`` (:func:`periodic_images`), so two bodies that touch only across the periodic
+boundary are connected as they are in the DEM. Without it, a toe grain joined to the pile only
+through the boundary would be dropped from the cluster.
 """
 
 import numpy as np
@@ -18,7 +24,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-__all__ = ["body_clusters", "largest_cluster", "default_gap"]
+__all__ = ["body_clusters", "largest_cluster", "default_gap", "periodic_images"]
 
 
 def default_gap(diameter):
@@ -26,7 +32,40 @@ def default_gap(diameter):
     return 0.1 * float(np.min(diameter))
 
 
-def body_clusters(spheres, n_bodies, gap, weights=None):
+def periodic_images(centres, y0, period, reach):
+    """Wrap spheres into one periodic y-period and add images of those near its sides.
+
+    Parameters
+    ----------
+    centres : ndarray, shape (M, 3)
+        m.
+    y0, period : float
+        The period is ``[y0, y0 + period)``, m.
+    reach : float
+        Spheres whose centres lie within ``reach`` of a side get an image beyond the other
+        side, m (capped at ``period``).
+
+    Returns
+    -------
+    centres : ndarray, shape (M + K, 3)
+        The M wrapped spheres first, then the K images, m.
+    source : ndarray of int, shape (M + K,)
+        Index of the original sphere of each row.
+    """
+    c = np.array(centres, dtype=np.float64, copy=True).reshape(-1, 3)
+    period = float(period)
+    c[:, 1] = y0 + np.mod(c[:, 1] - y0, period)
+    reach = min(float(reach), period)
+    lo = np.flatnonzero(c[:, 1] < y0 + reach)
+    hi = np.flatnonzero(c[:, 1] >= y0 + period - reach)
+    img_lo, img_hi = c[lo].copy(), c[hi].copy()
+    img_lo[:, 1] += period
+    img_hi[:, 1] -= period
+    source = np.concatenate([np.arange(c.shape[0]), lo, hi])
+    return np.vstack([c, img_lo, img_hi]), source
+
+
+def body_clusters(spheres, n_bodies, gap, weights=None, period_y=None):
     """Label the contact-connected clusters of bodies.
 
     Parameters
@@ -38,6 +77,8 @@ def body_clusters(spheres, n_bodies, gap, weights=None):
         Largest surface-to-surface distance of a contact, m.
     weights : ndarray, shape (N,), optional
         Body weights to size the clusters by (e.g. volume); counts by default.
+    period_y : (float, float), optional
+        ``(y0, L)`` of a periodic y direction (module docstring); None: not periodic.
 
     Returns
     -------
@@ -47,6 +88,9 @@ def body_clusters(spheres, n_bodies, gap, weights=None):
         Summed weights of each cluster, descending.
     """
     c, r, body = spheres.centres, spheres.radii, spheres.body
+    if period_y is not None and c.shape[0]:
+        c, src = periodic_images(c, period_y[0], period_y[1], 2.0 * float(r.max()) + gap)
+        r, body = r[src], body[src]
     i, j = _candidate_pairs(c, r, gap)
     if i.size:
         dist = np.sqrt(np.sum((c[i] - c[j]) ** 2, axis=1)) - r[i] - r[j]
@@ -96,7 +140,10 @@ def _candidate_pairs(c, r, gap, ratio=1.5):
     return np.concatenate(out_i), np.concatenate(out_j)
 
 
-def largest_cluster(spheres, n_bodies, gap, weights=None):
-    """Boolean mask (N,) of the bodies in the largest contact-connected cluster."""
-    labels, _ = body_clusters(spheres, n_bodies, gap, weights)
+def largest_cluster(spheres, n_bodies, gap, weights=None, period_y=None):
+    """Boolean mask (N,) of the bodies in the largest contact-connected cluster.
+
+    ``period_y``: as in :func:`body_clusters`.
+    """
+    labels, _ = body_clusters(spheres, n_bodies, gap, weights, period_y)
     return labels == 0

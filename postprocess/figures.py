@@ -150,7 +150,10 @@ def fig_repose(a, path, paper_tan=None):
             ax.axhline(z - g.floor_z, color="0.8", lw=0.6)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("z_s above floor (m)")
-    ax.set_title("free surface at the channel centre (20-80 % of pile height fitted)", fontsize=9)
+    ax.set_title(
+        "mean surface seen from above, channel centre (fit between 80 % and 20 % of the height)",
+        fontsize=9,
+    )
     ax.legend(fontsize=7)
     _tidy(fig)
     return _save(fig, path)
@@ -283,6 +286,7 @@ def fig_sections(a, path):
             fontsize=7,
         )
     ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
     _tidy(fig)
     return _save(fig, path)
 

@@ -8,9 +8,17 @@ final state the last frame. Definitions are in :mod:`postprocess.concentration`,
 :mod:`postprocess.surface` and :mod:`postprocess.sorting`.
 
 The initial concentration is the mean of the column profile over the bins more than one
-largest diameter away from the floor and from the block top (wall and surface layers left out).
-The time-mean dz/dx of each tracked group is taken over the frames from the gate removal to the
-time to rest (to the end of the run when it does not come to rest).
+largest diameter away from the base and from the lower of the block's top and the column's free
+surface (wall and surface layers left out). The time-mean dz/dx of each tracked group is taken
+over the frames from the gate removal to the time to rest (to the end of the run when it does
+not come to rest), and refused (NaN) for a group of fewer than
+:data:`postprocess.sorting.MIN_GROUP` grains.
+
+Calibrated estimators (issue 12; tests/postprocess/test_calibration.py): surface d_m from the
+surface layer (``surface_dm_mm``; the grains seen from above are kept as ``surface_dm_seen_mm``,
+biased), tan(phi) with the x-chosen window and its spread over ``FIT_WINDOWS``
+(``tan_repose_windows``), the moving-layer porosity and the section means under the free
+surface, the cluster across a periodic y boundary.
 """
 
 from dataclasses import dataclass, field
@@ -19,20 +27,24 @@ from pathlib import Path
 import numpy as np
 
 from postprocess.clusters import default_gap
-from postprocess.concentration import SolidVolume
+from postprocess.concentration import SolidVolume, deposit_mean
 from postprocess.geometry import ChannelGeometry, parse_scene_text
 from postprocess.runfile import RunFile
 from postprocess.sorting import (
+    MIN_GROUP,
     class_volume_fractions,
     exposed_bodies,
     mean_diameters,
     sorting_window,
+    surface_layer,
     tracking_groups,
     travel_ratio,
 )
 from postprocess.surface import (
+    FIT_WINDOWS,
     cluster_front,
     fit_repose,
+    repose_window_family,
     rest_threshold,
     surface_profile,
     time_to_rest,
@@ -75,6 +87,12 @@ class RunAnalysis:
         self.run.close()
 
 
+def _nan_stat(fn, values):
+    """``fn`` of the finite values (float), NaN when there is none."""
+    v = np.asarray(values, dtype=np.float64)
+    return float(fn(v)) if np.any(np.isfinite(v)) else float("nan")
+
+
 def _kind(run):
     used = {run.shape_names[i] for i in np.unique(run.shape_index)}
     single = all(run.shapes[n][1].size == 1 for n in used)
@@ -114,6 +132,8 @@ def _analyse(folder, run, gap):
     gap = default_gap(run.diameter) if gap is None else float(gap)
     vol = run.body_volume
     d_max = float(np.max(geo.classes))
+    d_min = float(np.min(geo.classes))
+    period_y = (float(geo.domain_lower[1]), geo.channel_width) if geo.periodic_y else None
     kind, used = _kind(run)
 
     i0, i1 = run.frame_at_time(geo.gate_time), run.n_frames - 1
@@ -125,22 +145,25 @@ def _analyse(folder, run, gap):
     block_top = geo.block_top_z
     z_top = min(float(geo.domain_upper[2]), block_top + 0.25 * geo.block_height)
     col0 = solid.column_profile(f0, 0.5 * (geo.block_x0 + geo.block_x1), z_top)
-    c0 = col0.mean(geo.base_z + d_max, block_top - d_max)
+    _, col0_surface = deposit_mean(col0, geo.base_z + d_max, d_min, d_max)
+    c0_top = block_top if not np.isfinite(col0_surface) else min(block_top, col0_surface)
+    c0 = col0.mean(geo.base_z + d_max, c0_top - d_max)
 
     # ---------------------------------------------------------------- surface, repose, tip
     surf0 = surface_profile(s0, geo)
     surf1 = surface_profile(s1, geo)
     fit = fit_repose(surf1, geo.base_z)
+    tan_windows = repose_window_family(surf1, geo.base_z)
     # a movable bed's bodies are not the failed mass: the tip is the block's front
     block_bodies = np.arange(run.n_bodies) >= geo.n_bed_bodies
-    front, members = cluster_front(s1, run.n_bodies, vol, gap, block_bodies)
+    front, members = cluster_front(s1, run.n_bodies, vol, gap, block_bodies, period_y)
     on_block = block_bodies[s1.body]
     farthest = float(np.max(s1.centres[on_block, 0] + s1.radii[on_block]))
 
     tip_frames = np.unique(np.linspace(i0, i1, min(MAX_TIP_FRAMES, i1 - i0 + 1)).astype(int))
     tip = np.array(
         [
-            cluster_front(run.member_spheres(i), run.n_bodies, vol, gap, block_bodies)[0]
+            cluster_front(run.member_spheres(i), run.n_bodies, vol, gap, block_bodies, period_y)[0]
             for i in tip_frames
         ]
     )
@@ -156,18 +179,26 @@ def _analyse(folder, run, gap):
     # ---------------------------------------------------------------- sections, moving layer
     sec_x = solid.section_positions(front)
     sections = {k: solid.column_profile(f1, x, z_top) for k, x in sec_x.items()}
-    phi_before, n_before = solid.moving_layer_porosity(f0, surf0.x_edges, surf0.z)
-    phi_after, n_after = solid.moving_layer_porosity(f1, surf1.x_edges, surf1.z)
+    layer0, layer1 = solid.moving_layer(f0), solid.moving_layer(f1)
+    section_mean = {
+        k: deposit_mean(p, geo.base_z + d_max, d_min, d_max) for k, p in sections.items()
+    }
 
     # ---------------------------------------------------------------- sorting
     wx, wy = sorting_window(geo)
     spacing = 0.25 * float(np.min(run.diameter))
+    lay0 = surface_layer(f0.position, wx, wy, d_max, d_max, period_y)
+    lay1 = surface_layer(f1.position, wx, wy, d_max, d_max, period_y)
+    p0 = class_volume_fractions(run.diameter[lay0], geo.classes)
+    p1 = class_volume_fractions(run.diameter[lay1], geo.classes)
+    dm0, dg0 = mean_diameters(p0, geo.classes) if lay0.size else (np.nan, np.nan)
+    dm1, dg1 = mean_diameters(p1, geo.classes) if lay1.size else (np.nan, np.nan)
     exp0, _ = exposed_bodies(s0, wx, wy, spacing)
     exp1, _ = exposed_bodies(s1, wx, wy, spacing)
-    p0 = class_volume_fractions(run.diameter[exp0], geo.classes)
-    p1 = class_volume_fractions(run.diameter[exp1], geo.classes)
-    dm0, dg0 = mean_diameters(p0, geo.classes) if exp0.size else (np.nan, np.nan)
-    dm1, dg1 = mean_diameters(p1, geo.classes) if exp1.size else (np.nan, np.nan)
+    seen0 = class_volume_fractions(run.diameter[exp0], geo.classes)
+    seen1 = class_volume_fractions(run.diameter[exp1], geo.classes)
+    sdm0 = mean_diameters(seen0, geo.classes)[0] if exp0.size else np.nan
+    sdm1 = mean_diameters(seen1, geo.classes)[0] if exp1.size else np.nan
 
     small, large, window = tracking_groups(geo, run.diameter, f0.position)
     frames = slice(i0, i1 + 1)
@@ -182,6 +213,9 @@ def _analyse(folder, run, gap):
     def tmean(a):
         a = a[during]
         return float(np.nanmean(a)) if np.any(np.isfinite(a)) else float("nan")
+
+    def checked(mean, group):
+        return mean if group.bodies.size >= MIN_GROUP else float("nan")
 
     mm = 1000.0
     metrics = {
@@ -211,6 +245,10 @@ def _analyse(folder, run, gap):
         "initial_column_y": list(col0.y_range),
         "tan_repose": fit.tan_phi,
         "tan_repose_se": fit.tan_phi_se,
+        "tan_repose_windows": [float(v) for v in tan_windows],
+        "tan_repose_window_fractions": [list(w) for w in FIT_WINDOWS],
+        "tan_repose_window_min": _nan_stat(np.nanmin, tan_windows),
+        "tan_repose_window_max": _nan_stat(np.nanmax, tan_windows),
         "repose_deg": fit.angle_deg,
         "repose_fit_x_range": list(fit.x_range),
         "repose_fit_z_range": list(fit.z_range),
@@ -220,6 +258,7 @@ def _analyse(folder, run, gap):
         "runout_beyond_gate": front - geo.block_x1,
         "farthest_particle_x": farthest,
         "cluster_gap": gap,
+        "cluster_periodic_y": bool(geo.periodic_y),
         "cluster_volume_fraction": float(vol[members].sum() / vol[block_bodies].sum()),
         "time_to_rest": t_rest,
         "rest_velocity": v_rest,
@@ -236,23 +275,33 @@ def _analyse(folder, run, gap):
         "surface_dg_mm": dg1 * mm,
         "surface_fractions_initial": [float(v) for v in p0],
         "surface_fractions": [float(v) for v in p1],
-        "surface_grains_initial": int(exp0.size),
-        "surface_grains": int(exp1.size),
-        "moving_layer_porosity_before": phi_before,
-        "moving_layer_porosity_after": phi_after,
-        "moving_layer_bins_before": n_before,
-        "moving_layer_bins_after": n_after,
+        "surface_grains_initial": int(lay0.size),
+        "surface_grains": int(lay1.size),
+        "surface_layer_depth": d_max,
+        "surface_dm_seen_initial_mm": sdm0 * mm,
+        "surface_dm_seen_mm": sdm1 * mm,
+        "surface_fractions_seen_initial": [float(v) for v in seen0],
+        "surface_fractions_seen": [float(v) for v in seen1],
+        "surface_grains_seen_initial": int(exp0.size),
+        "surface_grains_seen": int(exp1.size),
+        "moving_layer_porosity_before": layer0.porosity,
+        "moving_layer_porosity_after": layer1.porosity,
+        "moving_layer_bins_before": layer0.n_bins,
+        "moving_layer_bins_after": layer1.n_bins,
+        "moving_layer_depth": layer0.depth,
         "section_x": sec_x,
-        "section_mean_concentration": {
-            k: p.mean(geo.base_z + d_max, np.inf) for k, p in sections.items()
-        },
+        "section_mean_concentration": {k: v[0] for k, v in section_mean.items()},
+        "section_surface_z": {k: v[1] for k, v in section_mean.items()},
         "tracking_window": {k: list(v) for k, v in window.items()},
         "dzdx_small_d_mm": small.diameter * mm,
         "dzdx_large_d_mm": large.diameter * mm,
         "dzdx_small_count": int(small.bodies.size),
         "dzdx_large_count": int(large.bodies.size),
-        "dzdx_small_mean": tmean(ratio["small"]),
-        "dzdx_large_mean": tmean(ratio["large"]),
+        "dzdx_min_group": MIN_GROUP,
+        "dzdx_small_mean": checked(tmean(ratio["small"]), small),
+        "dzdx_large_mean": checked(tmean(ratio["large"]), large),
+        "dzdx_small_mean_unchecked": tmean(ratio["small"]),
+        "dzdx_large_mean_unchecked": tmean(ratio["large"]),
     }
     series = {
         "time": t_series,
@@ -269,6 +318,8 @@ def _analyse(folder, run, gap):
         "surface_initial": surf0,
         "surface_final": surf1,
         "repose": fit,
+        "moving_layer_initial": layer0,
+        "moving_layer_final": layer1,
         "initial_frame": i0,
     }
     return RunAnalysis(folder, metrics, series, profiles, geo, run)

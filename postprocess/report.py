@@ -111,8 +111,31 @@ def _paper(ref, kind, key):
     return node.get(key)
 
 
+def _paper_block(m):
+    """True when the run's block has the paper's length and height (2 m x 2 m)."""
+    sx, _, sz = m["block"]["scale_xyz"]
+    return abs(sx - 1.0) < 0.05 and abs(sz - 1.0) < 0.05
+
+
+def _at_rest(m):
+    v = m.get("time_to_rest")
+    return v is not None and isinstance(v, int | float) and math.isfinite(v)
+
+
+def _flagged(value, flags):
+    """``value`` with its flags in brackets (flags that are empty are left out)."""
+    flags = [f for f in flags if f]
+    return f"{value} ({'; '.join(flags)})" if flags else value
+
+
 def _rows(m, ref):
-    """(label, value text, key, paper text) of the report table."""
+    """(label, value text, key, paper text) of the report table.
+
+    Every paper value that is not a like-for-like comparison says so in its cell: values the
+    paper gives only for its 2 m block (time to rest, surface d_m) when this block is not the
+    paper's, fixed-bed values on a movable bed, a runout from a deposit that is not at rest, a
+    size-biased surface count, and dz/dx groups too small to compare.
+    """
     kind = m["kind"]
     setup = ref.get("setup", {})
     sx = m["block"]["scale_xyz"][0]
@@ -120,6 +143,15 @@ def _rows(m, ref):
     blk = m["block"]
     one_metre_block = abs(blk["x1"] - blk["x0"] - 1.0) < 0.05 and abs(blk["height"] - 1.0) < 0.05
     movable_bed = m.get("bed_height", 0.0) > 0.0
+    paper_block = _paper_block(m)
+    at_rest = _at_rest(m)
+    scale_flag = (
+        None
+        if paper_block
+        else f"paper's 2 m block, no value for a {_fmt(blk['x1'] - blk['x0'])} m block: "
+        "not comparable"
+    )
+    bed_flag = "paper's fixed bed" if movable_bed else None
     if movable_bed and _paper(ref, kind, "runout_tip_movable_bed") is not None:
         # the paper's movable-bed variant (0.2 m bed under its 2 m block)
         runout = _paper(ref, kind, "runout_tip_movable_bed")
@@ -135,7 +167,37 @@ def _rows(m, ref):
         runout_text = _fmt(runout)
         if runout is not None and abs(sx - 1.0) > 1e-6:
             runout_text += f" (x {sx:.3g} = {_fmt(runout * sx)})"
-    tan_text = f"{_fmt(m['tan_repose'])} +- {_fmt(m['tan_repose_se'], 2)}"
+    tan_text = f"{_fmt(m['tan_repose'])} +- {_fmt(m['tan_repose_se'], 2)} (fit)"
+    lo, hi = m.get("tan_repose_window_min"), m.get("tan_repose_window_max")
+    if lo is not None and hi is not None and math.isfinite(lo) and math.isfinite(hi):
+        tan_text += f"; {_fmt(lo)}-{_fmt(hi)} over the {len(m['tan_repose_windows'])} windows"
+    if at_rest:
+        rest_text, runout_value = _fmt(m["time_to_rest"]), _fmt(m["runout_tip"])
+    else:
+        ratio = m["final_cluster_kinetic_energy"] / m["rest_kinetic_energy"]
+        rest_text = (
+            f"not at rest by t = {_fmt(m['t_end'])} s (kinetic energy {_fmt(ratio, 2)} x the "
+            "rest threshold)"
+        )
+        runout_value = f"{_fmt(m['runout_tip'])} (lower bound: not at rest)"
+    dm_paper = _paper(ref, kind, "surface_dm_mm")
+    seen_bias = "grains seen from above read an unsorted surface 6-10 mm coarse"
+    paper_dm = (
+        _flagged(_fmt(dm_paper), [scale_flag, "the paper's estimator is not stated"])
+        if dm_paper is not None
+        else "-"
+    )
+    n_min = m.get("dzdx_min_group", 20)
+    counts = {g: m.get(f"dzdx_{g}_count", 0) for g in ("small", "large")}
+
+    def dzdx(group):
+        if counts[group] >= n_min:
+            return f"{_fmt(m[f'dzdx_{group}_mean'])} (n = {counts[group]})"
+        return f"not compared: n = {counts[group]} < {n_min} grains"
+
+    dzdx_paper = "> small" if ref else "-"
+    if ref and min(counts.values()) < n_min:
+        dzdx_paper = f"> small (not testable here: a group has fewer than {n_min} grains)"
     return [
         (
             "initial volume concentration",
@@ -150,12 +212,14 @@ def _rows(m, ref):
             _fmt(_paper(ref, kind, "tan_repose")),
         ),
         ("phi (deg)", _fmt(m["repose_deg"]), "repose_deg", _fmt(_paper(ref, kind, "repose_deg"))),
-        ("runout tip from the back face (m)", _fmt(m["runout_tip"]), "runout_tip", runout_text),
+        ("runout tip from the back face (m)", runout_value, "runout_tip", runout_text),
         (
             "time to rest after the gate (s)",
-            _fmt(m["time_to_rest"]),
+            rest_text,
             "time_to_rest",
-            _fmt(_paper(ref, kind, "time_to_rest")),
+            _flagged(_fmt(_paper(ref, kind, "time_to_rest")), [scale_flag, bed_flag])
+            if _paper(ref, kind, "time_to_rest") is not None
+            else "-",
         ),
         (
             "d_m packed material (mm)",
@@ -164,22 +228,32 @@ def _rows(m, ref):
             _fmt(setup.get("mean_diameter_mm")),
         ),
         (
-            "d_m surface before (mm)",
+            "d_m surface layer before (mm)",
             _fmt(m["surface_dm_initial_mm"]),
             "surface_dm_initial_mm",
-            _fmt(setup.get("mean_diameter_mm")),
+            _flagged(_fmt(setup.get("mean_diameter_mm")), ["packed"])
+            if setup.get("mean_diameter_mm") is not None
+            else "-",
         ),
         (
-            "d_m surface after (mm)",
+            "d_m surface layer after (mm)",
             _fmt(m["surface_dm_mm"]),
             "surface_dm_mm",
-            _fmt(_paper(ref, kind, "surface_dm_mm")),
+            paper_dm,
+        ),
+        (
+            "d_m seen from above, before / after (mm)",
+            f"{_fmt(m.get('surface_dm_seen_initial_mm'))} / {_fmt(m.get('surface_dm_seen_mm'))}",
+            "surface_dm_seen_mm",
+            _flagged("-", [seen_bias]) if dm_paper is not None else "-",
         ),
         (
             "moving-layer porosity before",
             _fmt(m["moving_layer_porosity_before"]),
             "moving_layer_porosity_before",
-            _fmt(1.0 - c_paper) if c_paper else "-",
+            _flagged(_fmt(1.0 - c_paper), ["1 - the paper's initial column concentration"])
+            if c_paper
+            else "-",
         ),
         (
             "moving-layer porosity after",
@@ -187,14 +261,42 @@ def _rows(m, ref):
             "moving_layer_porosity_after",
             "> before" if ref else "-",
         ),
-        ("dz/dx small group, mean", _fmt(m["dzdx_small_mean"]), "dzdx_small_mean", "-"),
-        (
-            "dz/dx large group, mean",
-            _fmt(m["dzdx_large_mean"]),
-            "dzdx_large_mean",
-            "> small" if ref else "-",
-        ),
+        ("dz/dx small group, mean", dzdx("small"), "dzdx_small_mean", "-"),
+        ("dz/dx large group, mean", dzdx("large"), "dzdx_large_mean", dzdx_paper),
     ]
+
+
+def _definitions(m):
+    """The report's definitions paragraph (the module docstrings hold the full text)."""
+    return (
+        "Definitions (calibrated on known answers, tests/postprocess/test_calibration.py; "
+        "the postprocess module docstrings give them in full): surface profile = mean height "
+        "of the grains seen from above in x-bins of half the largest diameter, across the "
+        "centre strip (the whole width of a periodic slice); tan(phi) = least-squares slope "
+        "over the bins between the x where the fitted line crosses 80 % and 20 % of the pile "
+        "height, with its spread over the 9 windows {10, 20, 30} % x {70, 80, 90} % (the fit's "
+        "own error understates the run-to-run spread); runout = front of the largest "
+        f"contact-connected cluster (gap {_fmt(m['cluster_gap'])} m"
+        + (
+            ", contacts across the periodic boundary included"
+            if m.get("cluster_periodic_y")
+            else ""
+        )
+        + f"; it holds {_fmt(100 * m['cluster_volume_fraction'])} % of the solid volume; the "
+        f"farthest grain is at x = {_fmt(m['farthest_particle_x'])} m); at rest when that "
+        f"cluster's kinetic energy stays below {_fmt(m['rest_kinetic_energy'])} J (rms speed "
+        f"{_fmt(m['rest_velocity'])} m/s), a runout before that is a lower bound; surface d_m = "
+        "volume-weighted mean diameter of the surface layer: the grains whose centres lie within "
+        "one largest diameter below the highest centre of their d_max x d_max tile (slope "
+        "removed) in the paper's 1-3 m window (scaled); it reads an unsorted surface's packed "
+        "d_m within 2 mm, while the grains seen from above (shown beside it) read it 6-10 "
+        "mm coarse; moving layer = the paper's 0.3 m (scaled) below the free surface (where the "
+        "concentration falls to half the layer's own), the solid from its bottom to one d_max "
+        "above the surface over its occupied volume (bins cut by walls or the gate count only "
+        "their inside); section means likewise stop at the free surface; a dz/dx group of "
+        "fewer than "
+        f"{m.get('dzdx_min_group', 20)} grains is not compared."
+    )
 
 
 def write_report(analysis, folder, reference=None, other=None, figures=(), other_figures=None):
@@ -251,21 +353,24 @@ def write_report(analysis, folder, reference=None, other=None, figures=(), other
         if "spheres" in t and "gravel" in t and t["spheres"] and np.isfinite(t["spheres"] or 0):
             paper_ratio = ref.get("results", {}).get("qualitative", {})
             paper_ratio = paper_ratio.get("tan_ratio_gravel_to_sphere")
+            w = {m["kind"]: m.get("tan_repose_windows"), om["kind"]: om.get("tan_repose_windows")}
+            spread = ""
+            if w["spheres"] and w["gravel"] and len(w["spheres"]) == len(w["gravel"]):
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    r = np.array(w["gravel"], dtype=float) / np.array(w["spheres"], dtype=float)
+                r = r[np.isfinite(r)]
+                if r.size:
+                    spread = (
+                        f"; {_fmt(r.min())}-{_fmt(r.max())} over the same fit windows "
+                        "(window by window)"
+                    )
             lines += [
-                f"tan(phi) gravel / spheres: {_fmt(t['gravel'] / t['spheres'])} "
+                f"tan(phi) gravel / spheres: {_fmt(t['gravel'] / t['spheres'])}{spread} "
                 f"(paper: {_fmt(paper_ratio)}).",
                 "",
             ]
     lines += [
-        "Definitions: surface profile = highest grain top in x-bins of one largest diameter "
-        "within the centre strip; tan(phi) fitted between 80 % and 20 % of the pile height; "
-        f"runout = front of the largest contact-connected cluster (gap {_fmt(m['cluster_gap'])} "
-        f"m; it holds {_fmt(100 * m['cluster_volume_fraction'])} % of the solid volume; the "
-        f"farthest grain is at x = {_fmt(m['farthest_particle_x'])} m); at rest when that "
-        f"cluster's kinetic energy stays below {_fmt(m['rest_kinetic_energy'])} J (rms speed "
-        f"{_fmt(m['rest_velocity'])} m/s); d_m = volume-weighted mean diameter of the grains "
-        "seen from above in the paper's 1-3 m window (scaled). See the postprocess module "
-        "docstrings.",
+        _definitions(m),
         "",
         "## Figures",
         "",

@@ -1,11 +1,31 @@
 """Vertical sorting: surface size distribution, mean diameter d_m, and dz/dx of tracked groups.
 
-Surface grains. The slope surface is seen from above, as in the paper's photographs
-(Figure 6): vertical rays on a square grid of spacing ``d_min / 4`` over the window hit the
-member sphere whose top ``z_c + sqrt(r^2 - rho^2)`` is highest there; every body hit by at
-least one ray is a surface grain. Window: the paper's 1 m < x < 3 m (scaled with the block
-length, measured from its back face) and, across, the paper's 0.6 m centre strip (scaled),
-which keeps the side walls out.
+Window. The paper measured the surface size distribution at 1 m < x < 3 m (Figure 7), which we
+scale with the block length from its back face; across, the paper's 0.6 m centre strip
+(scaled), which keeps the side walls out, or the whole width of a periodic slice (no walls).
+The paper does not say how it chose the surface grains or weighted them.
+
+Surface layer (the estimator of the reported surface d_m). The window is cut into square tiles
+of side ``d_max`` (the largest class; the tile counts are rounded so the tiles fill the window
+exactly). In each tile the reference height is the highest body centre, after removing the
+window's mean slope (a straight line fitted along x to the tiles' highest centres, so a slope
+does not make grains on a tile's downhill side look deeper). The surface layer is every body
+whose centre lies within ``d_max`` below its tile's reference: a layer one largest grain
+thick, selected by centre height, so that the selection does not depend on a grain's size.
+Its volume fractions per class give d_m. Calibration (tests/postprocess/test_calibration.py):
+on an unsorted surface (a dense random polydisperse packing of the quick scenes' mix, cut
+horizontally at six heights and along planes of slope 0.4 and 0.6) it reads the packed
+69.8 mm as 68.6-70.8 mm, within 1.2 mm.
+
+Grains seen from above (kept as ``surface_dm_seen`` beside it, not the reported value):
+vertical rays on a square grid of spacing ``d_min / 4`` over the window hit the member sphere
+whose top ``z_c + sqrt(r^2 - rho^2)`` is highest there; every body hit by at least one ray is
+a surface grain. This is what a photograph from above shows (the paper's Figure 6), but it is
+biased towards large grains: a large grain sticks out further above its neighbours and is hit
+more often, so on the same unsorted cuts this count reads 75.9-77.4 mm, 6-8 mm above the
+packed 69.8 mm, and a fresh clone's quick spheres block cut before failure read 78.6-81 mm
+against 70.5 mm (issue 12). "Coarser than packed" from this count is no evidence of sorting;
+the paper's 81 mm (spheres) and 75 mm (gravel) may carry this bias if they were counted so.
 
 Mean diameter. ``d_m = sum_i p_i D_i`` with ``p_i`` the *volume* (mass) fraction of class
 ``D_i`` — the usual river-engineering mean diameter. Check on the paper's five classes 40, 50,
@@ -16,7 +36,7 @@ exactly 70 mm, only the class median D50 does (the class where the cumulative vo
 equal-volume one; we keep the volume-weighted arithmetic mean for d_m, report the geometric
 mean ``d_g = exp(sum p_i ln D_i)`` beside it, and compare surface against initial values of
 the same run (their ratio is what the paper's 81/70 and 75/70 express). Surface grains enter
-with their volumes (a sieve analysis of the surface grains).
+with their volumes (a sieve analysis of the surface layer).
 
 Tracked groups (Figure 8). The bodies of the smallest and of the largest class (the paper's
 D = 40 mm and D = 120 mm) whose centres lie, at the gate removal, in the paper's window
@@ -24,7 +44,10 @@ x = 0.8-1.2 m, y = -0.3-0.3 m, z = 1.6-2.0 m (scaled with the block: x from its 
 y from the centre line, z from the floor). For each output time the ratio of the group's mean
 vertical to mean horizontal travel, ``mean(dz) / mean(dx)``, is reported (negative while the
 grains go down; large grains moving "parallel to the bed" have the larger, closer-to-zero
-value). It is NaN while the mean horizontal travel is below 1 % of the class diameter.
+value). It is NaN while the mean horizontal travel is below 1 % of the class diameter. A group
+of fewer than ``MIN_GROUP`` = 20 grains is too small to compare (in the quick 1 m scenes the
+scaled window holds about one 120 mm grain): its time mean is refused (NaN) and the report says
+so; the per-frame series is still written, with its count.
 """
 
 from dataclasses import dataclass
@@ -32,14 +55,19 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
+    "MIN_GROUP",
     "mean_diameters",
     "class_volume_fractions",
     "exposed_bodies",
+    "ray_tops",
+    "surface_layer",
     "sorting_window",
     "TrackedGroup",
     "tracking_groups",
     "travel_ratio",
 ]
+
+MIN_GROUP = 20  # fewest grains of a tracked group whose mean dz/dx is reported
 
 
 def class_volume_fractions(diameter, classes):
@@ -87,14 +115,68 @@ def mean_diameters(fractions, classes):
 
 
 def sorting_window(geometry):
-    """x and y ranges of the paper's 1 m < x < 3 m, |y| < 0.3 m window, scaled, m."""
+    """x and y ranges of the paper's 1 m < x < 3 m, |y| < 0.3 m window, scaled, m.
+
+    In a periodic slice (``geometry.periodic_y``) there are no side walls to keep out and the
+    window spans the whole width.
+    """
     g = geometry
     x = tuple(float(v) for v in g.paper_x([1.0, 3.0]))
+    if g.periodic_y:
+        return x, (float(g.domain_lower[1]), float(g.domain_upper[1]))
     y = (
         max(float(g.paper_y(-0.3)), float(g.domain_lower[1])),
         min(float(g.paper_y(0.3)), float(g.domain_upper[1])),
     )
     return x, y
+
+
+def surface_layer(position, x_range, y_range, tile, depth, period_y=None):
+    """Bodies in the surface layer of a window (module docstring).
+
+    Parameters
+    ----------
+    position : ndarray, shape (N, 3)
+        Body centres, m (the selection is by centre height only, whatever a body's size).
+    x_range, y_range : (float, float)
+        Window, m.
+    tile : float
+        Nominal tile side, m (``d_max``); the counts are rounded to fill the window.
+    depth : float
+        Layer depth below each tile's highest (detrended) centre, m (``d_max``).
+    period_y : (float, float), optional
+        ``(y0, L)`` of a periodic y direction: centres are wrapped into it first.
+
+    Returns
+    -------
+    ndarray of int
+        Bodies in the layer, ascending.
+    """
+    p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
+    y = p[:, 1]
+    if period_y is not None:
+        y = period_y[0] + np.mod(y - period_y[0], period_y[1])
+    (x0, x1), (y0, y1) = x_range, y_range
+    inside = np.flatnonzero((p[:, 0] >= x0) & (p[:, 0] < x1) & (y >= y0) & (y < y1))
+    if inside.size == 0:
+        return inside
+    nx = max(1, int(round((x1 - x0) / tile)))
+    ny = max(1, int(round((y1 - y0) / tile)))
+    ix = np.minimum(((p[inside, 0] - x0) / (x1 - x0) * nx).astype(np.int64), nx - 1)
+    iy = np.minimum(((y[inside] - y0) / (y1 - y0) * ny).astype(np.int64), ny - 1)
+    t = ix * ny + iy
+    x, z = p[inside, 0], p[inside, 2]
+    top = np.full(nx * ny, -np.inf)
+    np.maximum.at(top, t, z)
+    has = np.isfinite(top)
+    tile_x = x0 + (np.arange(nx * ny) // ny + 0.5) * (x1 - x0) / nx
+    slope = 0.0
+    if np.unique(tile_x[has]).size >= 2:
+        slope = float(np.polyfit(tile_x[has], top[has], 1)[0])
+    zr = z - slope * x
+    top = np.full(nx * ny, -np.inf)
+    np.maximum.at(top, t, zr)
+    return np.sort(inside[zr >= top[t] - depth])
 
 
 def exposed_bodies(spheres, x_range, y_range, spacing):
@@ -115,12 +197,40 @@ def exposed_bodies(spheres, x_range, y_range, spacing):
     hits : ndarray of int, shape (n_rays,)
         Body hit by each ray (-1: none), rays in x-major order.
     """
+    _, _, hits, _ = ray_tops(spheres, x_range, y_range, spacing)
+    return np.unique(hits[hits >= 0]), hits
+
+
+def ray_tops(spheres, x_range, y_range, spacing):
+    """Vertical rays from above on a square grid: what each ray hits first, and how high.
+
+    Parameters
+    ----------
+    spheres : MemberSpheres
+    x_range, y_range : (float, float)
+        Window, m; rays at ``x_range[0] + (i + 1/2) spacing`` (likewise in y) inside it.
+    spacing : float
+        Ray spacing, m.
+
+    Returns
+    -------
+    xs : ndarray, shape (NX,)
+        Ray x, m.
+    ys : ndarray, shape (NY,)
+        Ray y, m.
+    hits : ndarray of int, shape (NX * NY,)
+        Body hit by each ray (-1: none), rays in x-major order.
+    tops : ndarray, shape (NX * NY,)
+        Height of the hit, ``z_c + sqrt(r^2 - rho^2)`` of the highest member sphere on the
+        ray, m (NaN: none).
+    """
     xs = np.arange(x_range[0] + 0.5 * spacing, x_range[1], spacing)
     ys = np.arange(y_range[0] + 0.5 * spacing, y_range[1], spacing)
     nx, ny = xs.size, ys.size
     hits = np.full(nx * ny, -1, dtype=np.int64)
+    tops = np.full(nx * ny, np.nan)
     if nx == 0 or ny == 0:
-        return np.empty(0, dtype=np.int64), hits
+        return xs, ys, hits, tops
     c, r = spheres.centres, spheres.radii
     sel = np.flatnonzero(
         (c[:, 0] + r > x_range[0])
@@ -129,7 +239,7 @@ def exposed_bodies(spheres, x_range, y_range, spacing):
         & (c[:, 1] - r < y_range[1])
     )
     if not sel.size:
-        return np.empty(0, dtype=np.int64), hits
+        return xs, ys, hits, tops
     c, r, body = c[sel], r[sel], spheres.body[sel]
     i0 = np.clip(np.ceil((c[:, 0] - r - xs[0]) / spacing).astype(np.int64), 0, nx)
     i1 = np.clip(np.floor((c[:, 0] + r - xs[0]) / spacing).astype(np.int64), -1, nx - 1)
@@ -144,13 +254,16 @@ def exposed_bodies(spheres, x_range, y_range, spacing):
     rho2 = (xs[ix] - c[s, 0]) ** 2 + (ys[iy] - c[s, 1]) ** 2
     ok = rho2 <= r[s] ** 2
     s, ix, iy = s[ok], ix[ok], iy[ok]
+    if s.size == 0:
+        return xs, ys, hits, tops
     top = c[s, 2] + np.sqrt(r[s] ** 2 - rho2[ok])
     ray = ix * ny + iy
     order = np.lexsort((top, ray))
     ray_sorted = ray[order]
     last = np.flatnonzero(np.r_[ray_sorted[1:] != ray_sorted[:-1], True])
     hits[ray_sorted[last]] = body[s[order[last]]]
-    return np.unique(hits[hits >= 0]), hits
+    tops[ray_sorted[last]] = top[order[last]]
+    return xs, ys, hits, tops
 
 
 @dataclass(frozen=True)

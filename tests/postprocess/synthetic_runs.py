@@ -212,3 +212,207 @@ def collapse_on_bed_run(path, seed=0, tan_phi=0.5):
     write_run(path, diameter, frames, scene=scene, attrs={"n_bed_bodies": n_bed})
     front = float(np.max(pile[:, 0] + d / 2))
     return {"n": n, "n_bed": n_bed, "front": front, "tan_phi": tan_phi}
+
+
+# ---------------------------------------------------------------------- known-answer packings
+QUICK_CLASSES = np.array([0.04, 0.05, 0.07, 0.09, 0.12])  # m, scenes/quick_spheres.toml
+QUICK_FRACTIONS = np.array([0.24, 0.22, 0.21, 0.17, 0.16])  # volume fractions, same file
+
+
+def _size_binned_pairs(x, r, box, skin, ratio=1.5):
+    """Sphere pairs of a periodic box closer than their radius bins' maxima plus ``skin``.
+
+    Returns
+    -------
+    i, j : ndarray of int
+        Each pair once.
+    """
+    from scipy.spatial import cKDTree
+
+    k = np.floor(np.log(r / r.min()) / np.log(ratio) + 1e-12).astype(np.int64)
+    groups = [np.flatnonzero(k == b) for b in np.unique(k)]
+    xs = np.mod(x, box)
+    trees = [cKDTree(xs[g], boxsize=box) for g in groups]
+    rmax = [float(r[g].max()) for g in groups]
+    out_i, out_j = [], []
+    for a, (ga, ta) in enumerate(zip(groups, trees, strict=True)):
+        p = ta.query_pairs(2.0 * rmax[a] + skin, output_type="ndarray")
+        out_i.append(ga[p[:, 0]])
+        out_j.append(ga[p[:, 1]])
+        for b in range(a + 1, len(groups)):
+            m = ta.sparse_distance_matrix(trees[b], rmax[a] + rmax[b] + skin, output_type="ndarray")
+            out_i.append(ga[m["i"]])
+            out_j.append(groups[b][m["j"]])
+    return np.concatenate(out_i), np.concatenate(out_j)
+
+
+def periodic_packing(
+    seed,
+    box=(1.2, 1.2, 0.6),
+    classes=QUICK_CLASSES,
+    fractions=QUICK_FRACTIONS,
+    solid_fraction=0.6,
+    tol=0.02,
+    max_iter=3000,
+):
+    """A dense, unsorted packing of polydisperse spheres in a fully periodic box.
+
+    Each class gets ``round(p_k phi V / v_k)`` spheres (so the box holds the volume fractions
+    ``fractions`` to within one grain per class) at scrambled-Halton positions (seeded), one
+    sequence per class: every part of the box then starts with the class mix to within a few
+    grains, so a known-answer test measures an estimator's bias rather than the sampling noise
+    of which grains a thin layer happens to hold. Overlaps are then removed by repeated
+    pairwise pushes (each overlapping pair moves apart by 0.8 x its overlap, shared in inverse
+    proportion to the spheres' volumes) until no overlap exceeds ``tol`` of the smaller radius.
+    No gravity: the classes are not sorted in any direction.
+
+    Parameters
+    ----------
+    seed : int
+    box : (float, float, float)
+        Periodic box, m.
+    classes, fractions : ndarray, shape (C,)
+        Class diameters (m) and their volume fractions.
+    solid_fraction : float
+        Target solid volume fraction (0.6: the DEM-packed blocks hold about 0.6).
+    tol : float
+        Largest overlap left, in units of the smaller radius.
+    max_iter : int
+
+    Returns
+    -------
+    centres : ndarray, shape (N, 3)
+        Wrapped into the box, m.
+    diameter : ndarray, shape (N,)
+        m.
+    solid : float
+        Exact solid volume fraction of the box: the spheres' volume less their pairwise lens
+        overlaps (all below ``tol``), over the box volume.
+    """
+    from scipy.stats import qmc
+
+    rng = np.random.default_rng(seed)
+    box = np.asarray(box, dtype=np.float64)
+    classes = np.asarray(classes, dtype=np.float64)
+    p = np.asarray(fractions, dtype=np.float64) / np.sum(fractions)
+    counts = np.round(p * solid_fraction * box.prod() / (np.pi / 6 * classes**3)).astype(int)
+    x = np.vstack([qmc.Halton(d=3, scramble=True, seed=rng).random(k) * box for k in counts])
+    d = np.repeat(classes, counts)
+    r = 0.5 * d
+    n = d.size
+    w = 1.0 / r**3
+    skin = 0.2 * float(r.min())
+    ref, i = x.copy(), None
+    for _ in range(max_iter):
+        if i is None or np.max(np.abs(x - ref)) > 0.5 * skin:
+            i, j = _size_binned_pairs(x, r, box, skin)
+            ref = x.copy()
+        dx = x[j] - x[i]
+        dx -= box * np.round(dx / box)
+        dist = np.sqrt(np.einsum("ij,ij->i", dx, dx))
+        ov = r[i] + r[j] - dist
+        m = ov > 0
+        if not m.any() or np.max(ov[m] / np.minimum(r[i[m]], r[j[m]])) < tol:
+            break
+        ii, jj, u = i[m], j[m], dx[m] / dist[m, None]
+        share_i = w[ii] / (w[ii] + w[jj])
+        s = 0.8 * ov[m]
+        for k in range(3):
+            x[:, k] += np.bincount(jj, weights=s * (1 - share_i) * u[:, k], minlength=n)
+            x[:, k] -= np.bincount(ii, weights=s * share_i * u[:, k], minlength=n)
+    else:
+        raise RuntimeError("periodic_packing did not converge")
+    x = np.mod(x, box)
+    dx = x[j] - x[i]
+    dx -= box * np.round(dx / box)
+    L = np.sqrt(np.einsum("ij,ij->i", dx, dx))
+    a, b = r[i], r[j]
+    m = L < a + b
+    L, a, b = L[m], a[m], b[m]
+    lens = np.pi * (a + b - L) ** 2 * (L**2 + 2 * L * (a + b) - 3 * (a - b) ** 2) / (12 * L)
+    solid = (np.sum(np.pi / 6 * d**3) - np.sum(lens)) / box.prod()
+    return x, d, float(solid)
+
+
+def tiled(centres, diameter, box, reps):
+    """Periodic images of a packing: ``reps`` = ((i0, i1), (j0, j1), (k0, k1)) box shifts.
+
+    Returns
+    -------
+    centres : ndarray, shape (N * n_images, 3)
+        m.
+    diameter : ndarray, shape (N * n_images,)
+        m.
+    """
+    box = np.asarray(box, dtype=np.float64)
+    shifts = np.array(
+        [
+            (a, b, c)
+            for a in range(reps[0][0], reps[0][1] + 1)
+            for b in range(reps[1][0], reps[1][1] + 1)
+            for c in range(reps[2][0], reps[2][1] + 1)
+        ],
+        dtype=np.float64,
+    )
+    out = (centres[None, :, :] + (shifts * box)[:, None, :]).reshape(-1, 3)
+    return out, np.tile(diameter, len(shifts))
+
+
+def packing_slab(centres, diameter, box, lower, upper, top=None):
+    """The spheres of a periodic packing that reach into a box, with a free surface by centre.
+
+    Every periodic image whose sphere intersects ``[lower, upper]`` is kept (a wall, the gate
+    or the floor slices the packing: the material inside the box is the packing's, with its
+    known solid fraction), except those whose centres lie above ``top`` (a free surface: the
+    bed is the packing up to the level ``top``, grains sticking out above it as they do).
+
+    Parameters
+    ----------
+    centres : ndarray, shape (N, 3)
+        m.
+    diameter : ndarray, shape (N,)
+        m.
+    box : (float, float, float)
+        The packing's periodic box, m.
+    lower, upper : (float, float, float)
+        m.
+    top : float or callable, optional
+        Free-surface height, m, or ``top(x)`` (an inclined plane); None: no free surface.
+
+    Returns
+    -------
+    centres : ndarray, shape (M, 3)
+        m.
+    diameter : ndarray, shape (M,)
+        m.
+    """
+    box = np.asarray(box, dtype=np.float64)
+    lower = np.asarray(lower, dtype=np.float64)
+    upper = np.asarray(upper, dtype=np.float64)
+    reach = 0.5 * float(np.max(diameter))
+    reps = [
+        (int(np.floor((lower[a] - reach) / box[a])) - 1, int(np.ceil((upper[a] + reach) / box[a])))
+        for a in range(3)
+    ]
+    c, d = tiled(centres, diameter, box, reps)
+    r = 0.5 * d
+    keep = np.all((c + r[:, None] > lower) & (c - r[:, None] < upper), axis=1)
+    if top is not None:
+        level = top(c[:, 0]) if callable(top) else float(top)
+        keep &= c[:, 2] <= level
+    return c[keep], d[keep]
+
+
+def bed_run(path, centres, diameter, domain_upper, block_upper, fill_height, frame_times):
+    """A run file of a static bed of spheres (the same positions in every frame).
+
+    Scene: domain ``[0, domain_upper]``, not periodic; packing region ``[0, block_upper]``
+    (the block, whose front face ``block_upper[0]`` is the gate), gate removed at t = 0;
+    classes :data:`QUICK_CLASSES`.
+    """
+    n = len(diameter)
+    scene = scene_toml(
+        [0, 0, 0], domain_upper, [0, 0, 0], block_upper, fill_height, QUICK_CLASSES, gate_time=0.0
+    )
+    frames = [(t, centres, np.zeros((n, 3)), identity(n)) for t in frame_times]
+    return write_run(path, diameter, frames, scene=scene)

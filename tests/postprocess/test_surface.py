@@ -92,3 +92,29 @@ def test_time_to_rest_and_threshold():
     assert time_to_rest(t, ke, 1e-6, t0=0.5) == pytest.approx(5.5)
     ke[-1] = 1.0
     assert np.isnan(time_to_rest(t, ke, 1e-6))
+
+
+def test_periodic_profile_is_the_same_wherever_the_slice_boundary_cuts():
+    # a monolayer of 40 mm spheres, 7 across a 0.28 m periodic width; shifting it by one ray
+    # spacing (10 mm) across must not change the profile: grains cut by the periodic boundary
+    # are seen on both sides of it
+    g = ChannelGeometry(
+        domain_lower=np.zeros(3),
+        domain_upper=np.array([1.0, 0.28, 1.0]),
+        periodic_y=True,
+        block_x0=0.0,
+        block_x1=0.5,
+        block_width=0.28,
+        block_height=0.5,
+        classes=np.array([0.04]),
+        gate_time=0.0,
+    )
+    gx, gy = np.meshgrid(0.02 + 0.04 * np.arange(12), 0.02 + 0.04 * np.arange(7), indexing="ij")
+    base = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, 0.02)])
+    profiles = []
+    for shift in (0.0, 0.01, 0.27):  # the last wraps most spheres past the boundary
+        c = base + [0.0, shift, 0.0]
+        profiles.append(surface_profile(_spheres(c, 0.04), g).z)
+    assert np.isfinite(profiles[0][:8]).all()
+    assert np.allclose(profiles[1], profiles[0], equal_nan=True, atol=1e-12)
+    assert np.allclose(profiles[2], profiles[0], equal_nan=True, atol=1e-12)
