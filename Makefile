@@ -15,10 +15,23 @@ PYTEST_ARGS ?=
 
 setup: venv openfoam
 
-$(VENV_STAMP): pyproject.toml
-	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+# One install at a time (two makes in two terminals of a fresh checkout): an flock (util-linux)
+# on build/venv.lock; the second make waits, then finds the stamp newer than its prerequisites.
+# The stamp is touched only after the install completed.
+$(VENV_STAMP): pyproject.toml constraints.txt
+	@mkdir -p build
+	@exec 9>build/venv.lock; \
+	if command -v flock >/dev/null 2>&1 && ! flock -n 9; then \
+	  echo "venv: another make is installing $(VENV) (lock build/venv.lock): waiting for it" >&2; \
+	  flock 9; \
+	fi; \
+	if [ -f $@ ] && [ -z "$$(find $^ -newer $@)" ]; then \
+	  echo "venv: $(VENV) is up to date (installed meanwhile)"; exit 0; \
+	fi; \
+	set -ex; \
+	test -x $(PY) || $(PYTHON) -m venv $(VENV); \
+	$(PY) -m pip install --quiet --upgrade pip; \
+	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev]'; \
 	touch $@
 
 venv: $(VENV_STAMP)

@@ -254,9 +254,12 @@ def checkpoint_to_resume(folder, scene_text, scene_path):
     Raises
     ------
     coupling.run_folder.RunFolderError
-        No complete checkpoint, or one written for another scene.
+        No complete checkpoint, one written for another scene, or a ``particles.h5`` that
+        cannot be continued (truncated, foreign, no frame: :func:`dem.output.check_particle_file`,
+        which changes nothing).
     """
     from coupling.run_folder import RunFolderError
+    from dem.output import ParticleFileError, check_particle_file
 
     found = latest_checkpoint(folder)
     if found is None:
@@ -270,6 +273,14 @@ def checkpoint_to_resume(folder, scene_text, scene_path):
             f"--resume: the checkpoint {path} was written for another scene (or other "
             f"settings) than {scene_path}; resume with the same scene file"
         )
+    particles = Path(folder) / "particles.h5"
+    if particles.exists():
+        try:
+            check_particle_file(particles)
+        except ParticleFileError as exc:
+            raise RunFolderError(
+                f"--resume: {exc}; the run cannot be continued: use --overwrite to start again"
+            ) from None
     return path, data
 
 

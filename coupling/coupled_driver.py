@@ -426,6 +426,7 @@ class CoupledRun:
                 )
             if self.resume:
                 sim, self.first_step = self._resumed_simulation(scene_text)
+                folder.mark_running()  # checked: from here on a failure is the run's
                 case_dir = self.out / FLUID_DIR
             else:
                 write_resolved_scene(s, self.out)

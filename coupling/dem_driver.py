@@ -266,6 +266,7 @@ class DemRun:
             scene_text = dumps_toml(scene_to_dict(s))
             if self.resume:
                 sim, next_frame = self._resumed_simulation(scene_text)
+                folder.mark_running()  # checked: from here on a failure is the run's
             else:
                 write_resolved_scene(s, self.out)
                 self.progress.message(f"DEM step {self.dt:.4g} s; {self.dt_limit.describe()}")

@@ -245,7 +245,9 @@ class FoamRun:
             with RunFolder(
                 self.out, self.scene.name, overwrite=self.overwrite, resume=self.resume
             ) as folder:
-                if not self.resume:
+                if self.resume:
+                    folder.mark_running()  # _check_resumable passed
+                else:
                     write_resolved_foam_scene(self.scene, self.out)
                     self.progress.message(
                         f"{self.scene.kind} case, {self.scene.n_cells} cells "

@@ -19,9 +19,20 @@ what is missing:
    ``build/foam/src/demInterFoam`` so that no object files land in the template folder) into
    ``build/foam/bin/demInterFoam``, linked against the installed libraries in ``/usr/lib``.
 
-Each step leaves a stamp; a second run checks the stamps and the hash of the solver sources and
-returns in about a second. Every external program writes ``build/foam/log.<step>``; a failure
-raises :class:`FoamSetupError` naming the step and quoting the log tail.
+Each step leaves a stamp, written atomically once the step has completed (and removed before
+the step is redone); a second run checks the stamps and the hash of the solver sources and
+returns in about a second. A set-up killed half-way is repaired by the next one: the step
+without its stamp is done again from a clean state (the source tree unpacked afresh, the wmake
+tools rebuilt from an empty folder, ``wmakeLnIncludeAll -update``, wmake retried from a clean
+object folder if the reused objects fail). Every external program writes
+``build/foam/log.<step>``; a failure raises :class:`FoamSetupError` naming the step and quoting
+the log tail.
+
+Two set-ups at once (``make case`` and ``make test`` in two terminals) would work in the same
+folders; :func:`setup` and the rebuild of :func:`ensure_solver` therefore hold an exclusive
+``flock`` on ``build/foam_setup.lock``. The second one says that it waits (naming the other's
+process id), waits, then checks the stamps and finds the work done. The kernel drops the lock
+of a killed set-up.
 
 The wmake environment is built here as a plain dictionary (no ``etc/bashrc`` is sourced): the
 values mirror the Debian build (``debian/rules``: linux64, Gcc, double precision, 32-bit labels,
@@ -31,6 +42,8 @@ Opt, system OpenMPI) so that the solver is ABI-compatible with the installed lib
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import hashlib
 import os
 import re
@@ -41,12 +54,16 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from dem.atomic_write import write_text_atomic
+
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 SOLVER_NAME = "demInterFoam"
 SOLVER_TEMPLATE_DIR = PROJECT_ROOT / "foamcase_templates" / "solver" / SOLVER_NAME
 BUILD_DIR = PROJECT_ROOT / "build"
 FOAM_BUILD_DIR = BUILD_DIR / "foam"
 SOURCE_PARENT_DIR = BUILD_DIR / "openfoam-src"
+#: Name of the lock file in ``BUILD_DIR`` that one set-up at a time holds.
+SETUP_LOCK_NAME = "foam_setup.lock"
 
 DEB_PACKAGE = "openfoam"
 INSTALLED_BINARY = Path("/usr/bin/interFoam")
@@ -123,10 +140,66 @@ def _tail(path: Path, n_lines: int = LOG_TAIL_LINES) -> str:
 
 
 def _write_atomic(path: Path, text: str) -> None:
+    """Write a stamp or an apt source file atomically, readable by every user (0644)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    write_text_atomic(path, text)
+    os.chmod(path, 0o644)
+
+
+@contextlib.contextmanager
+def setup_lock(quiet: bool = False):
+    """Hold the exclusive set-up lock ``build/foam_setup.lock``, waiting for it if needed.
+
+    The holder writes its process id into the file; a second set-up prints (on stderr, also
+    when ``quiet``) that it waits for that process, and blocks until the lock is free (the
+    kernel frees it when the holder exits, however it exits).
+
+    Parameters
+    ----------
+    quiet : bool
+        Suppress the message once the lock was obtained after a wait.
+
+    Yields
+    ------
+    pathlib.Path
+        The lock file, held until the ``with`` block ends.
+
+    Raises
+    ------
+    FoamSetupError
+        When the lock file cannot be created or opened.
+    """
+    path = BUILD_DIR / SETUP_LOCK_NAME
+    try:
+        BUILD_DIR.mkdir(parents=True, exist_ok=True)
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            writable = True
+        except PermissionError:  # made by root: locking needs no write access
+            fd = os.open(path, os.O_RDONLY)
+            writable = False
+    except OSError as exc:
+        raise FoamSetupError(f"cannot open the set-up lock {path}: {exc.strerror}") from exc
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip()
+            who = f" (process {holder})" if holder.isdigit() else ""
+            print(
+                f"[foam_setup] another set-up{who} holds {path}: waiting for it to finish",
+                file=sys.stderr,
+                flush=True,
+            )
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            _log("the other set-up has finished; checking what is left to do", quiet)
+        if writable:  # overwritten, then cut: a waiter never reads an empty file meanwhile
+            pid = f"{os.getpid()}\n".encode()
+            os.pwrite(fd, pid, 0)
+            os.ftruncate(fd, len(pid))
+        yield path
+    finally:
+        os.close(fd)
 
 
 def _run_step(
@@ -366,6 +439,8 @@ def ensure_source(pkg: InstalledPackage, quiet: bool = False) -> Path:
         return tree
     ensure_build_tools(quiet)
     ensure_deb_src(pkg, quiet)
+    for stale in ("source", "wmakeTools", "lnInclude", "solver"):  # redone from here on
+        _stamp(stale).unlink(missing_ok=True)
     if tree.exists():
         shutil.rmtree(tree)
     SOURCE_PARENT_DIR.mkdir(parents=True, exist_ok=True)
@@ -377,8 +452,6 @@ def ensure_source(pkg: InstalledPackage, quiet: bool = False) -> Path:
     )
     if not (tree / "wmake" / "wmake").is_file():
         raise FoamSetupError(f"step 'aptSource': no wmake in the unpacked tree {tree}")
-    for stale in ("wmakeTools", "lnInclude", "solver"):
-        _stamp(stale).unlink(missing_ok=True)
     _write_atomic(_stamp("source"), key)
     return tree
 
@@ -440,6 +513,9 @@ def ensure_wmake_tools(tree: Path, quiet: bool = False) -> None:
     if _stamp_ok("wmakeTools", str(tree)) and (tools / "wmkdepend").is_file():
         _log("wmakeTools: present", quiet)
         return
+    _stamp("wmakeTools").unlink(missing_ok=True)
+    if tools.exists():  # a killed build may have left a truncated program that make trusts
+        shutil.rmtree(tools)
     _run_step(
         "wmakeTools",
         ["sh", str(tree / "wmake" / "src" / "Allmake")],
@@ -458,9 +534,10 @@ def ensure_lninclude(tree: Path, quiet: bool = False) -> None:
     if _stamp_ok("lnInclude", str(tree)) and probe.exists():
         _log("lnInclude: present", quiet)
         return
-    _run_step(
+    _stamp("lnInclude").unlink(missing_ok=True)
+    _run_step(  # -update: without it a half-filled lnInclude folder of a killed run is kept
         "wmakeLnIncludeAll",
-        [str(tree / "wmake" / "wmakeLnIncludeAll"), str(tree / "src")],
+        [str(tree / "wmake" / "wmakeLnIncludeAll"), "-update", str(tree / "src")],
         cwd=tree,
         env=wmake_environment(tree),
         quiet=quiet,
@@ -526,6 +603,7 @@ def build_solver(tree: Path, quiet: bool = False) -> Path:
         _log(f"wmake: {SOLVER_NAME} up to date ({solver_path().relative_to(PROJECT_ROOT)})", quiet)
         return solver_path()
     key = _solver_key(tree)
+    _stamp("solver").unlink(missing_ok=True)  # the binary is about to change
     work = FOAM_BUILD_DIR / "src" / SOLVER_NAME
     work.parent.mkdir(parents=True, exist_ok=True)
     # keep wmake's object folder from the previous build (incremental compile) unless files
@@ -585,6 +663,14 @@ def ensure_solver(quiet: bool = False) -> Path:
     """
     if solver_is_current():
         return solver_path()
+    with setup_lock(quiet):
+        return _rebuild_solver(quiet)
+
+
+def _rebuild_solver(quiet: bool) -> Path:
+    """The body of :func:`ensure_solver`, under the set-up lock."""
+    if solver_is_current():  # another set-up built it while this one waited
+        return solver_path()
     if not (INSTALLED_BINARY.is_file() and INSTALLED_BASHRC.is_file()):
         raise FoamSetupError("OpenFOAM (Debian package openfoam) is not installed")
     stamp = _stamp("lnInclude")
@@ -597,13 +683,19 @@ def ensure_solver(quiet: bool = False) -> Path:
 
 
 def setup(quiet: bool = False) -> Path:
-    """Run all set-up steps; each is skipped when its stamp says it is done.
+    """Run all set-up steps under the set-up lock; each is skipped when its stamp says it is done.
 
     Returns
     -------
     pathlib.Path
         Path of the compiled solver.
     """
+    with setup_lock(quiet):
+        return _setup_steps(quiet)
+
+
+def _setup_steps(quiet: bool) -> Path:
+    """The steps of :func:`setup`, in order."""
     ensure_openfoam_installed(quiet)
     pkg = installed_package()
     _log(f"openfoam: version {pkg.version} (source {pkg.source_name} {pkg.source_version})", quiet)

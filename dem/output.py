@@ -35,12 +35,21 @@ so a frame counts only once its ``/time`` entry exists. A writer killed with SIG
 crashed machine whose page cache reached the disk) leaves a file that opens in SWMR read mode
 and holds every frame appended before the last completed flush; body datasets may hold one
 trailing partial frame, which :func:`read_particle_file` ignores and ``resume=True`` trims. A
-killed file still carries HDF5's "open for writing" flag, so plain HDF5 tools refuse it until
-it is resumed (which rewrites it cleanly) or cleared with ``h5clear -s``. Readers may open the
-file while a run is writing it (SWMR read) and see the frames committed so far. A live writer
-holds an exclusive lock on the hidden sidecar ``.<name>.lock`` (removed on close), so a second
-writer or a resume of a file still being written fails with :class:`ParticleFileBusyError`.
-Flushes hand the data to the operating system; they do not ``fsync``.
+killed file still carries HDF5's "open for writing" flags, which make plain HDF5 programs
+refuse it; the first gravelfoam reader that opens it (:func:`read_particle_file`,
+:class:`postprocess.runfile.RunFile`, ``gravelfoam post``) while no writer is alive clears
+them in place (:mod:`dem.h5check`), and so does a resume (or, where that cannot be done, it
+rewrites the committed frames into a clean file); after either, any HDF5 program reads it.
+Readers may open the file while a run is writing it (SWMR read) and see the frames committed
+so far. A live writer holds an exclusive lock on the hidden sidecar ``.<name>.lock`` (removed
+on close), so a second writer or a resume of a file still being written fails with
+:class:`ParticleFileBusyError`. Flushes hand the data to the operating system; they do not
+``fsync``.
+
+Readers never hang and refuse what they cannot read with :class:`ParticleFileError` (a
+``ValueError``) naming the file and the problem: a file that is missing, empty (0 bytes), not
+HDF5, truncated (shorter than its HDF5 superblock says), damaged, of another layout or
+``format_version``, or without a single frame (see :mod:`dem.h5check`).
 """
 
 import fcntl
@@ -53,22 +62,33 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from dem.h5check import (
+    FORMAT_VERSION,
+    ParticleFileError,
+    check_layout,
+    clear_stale_flags,
+    open_killed_run_file,
+    open_run_file,
+    read_superblock,
+    writer_lock_path,
+)
 from dem.vtk_export import PvdCollection, member_spheres, write_vtp
 
 __all__ = [
     "FORMAT_VERSION",
     "ParticleFileBusyError",
+    "ParticleFileError",
     "ParticleFileWriter",
     "ParticleFrame",
     "ParticleRun",
     "PvdCollection",
+    "check_particle_file",
     "export_paraview",
     "member_spheres",
     "read_particle_file",
     "write_vtp",
 ]
 
-FORMAT_VERSION = 1
 _LIBVER = ("v110", "v110")
 _SERIES = {  # name: (components per body, units)
     "position": (3, "m"),
@@ -137,11 +157,8 @@ def _check_attrs(attrs):
 
 
 def _open_for_reading(path):
-    """Open a run file read-only, in SWMR mode where its format allows (live or killed runs)."""
-    try:
-        return h5py.File(path, "r", swmr=True)
-    except OSError:
-        return h5py.File(path, "r")
+    """Open a run file read-only (:func:`dem.h5check.open_run_file`: checked, never hangs)."""
+    return open_run_file(path)
 
 
 def _committed_frames(f):
@@ -180,7 +197,7 @@ class _WriterLock:
     """
 
     def __init__(self, path):
-        self.path = path.with_name(f".{path.name}.lock")
+        self.path = writer_lock_path(path)
         self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -220,8 +237,11 @@ class ParticleFileWriter:
     resume : bool, optional
         Open an existing file (a missing one is created), check that its static datasets and
         the attributes it already has equal the given ones, drop a trailing partial frame, and
-        append after its last frame. A file left by a killed writer is first rewritten cleanly
-        (its complete frames copied to a temporary file renamed into place).
+        append after its last frame. A file left by a killed writer first has its stale flags
+        cleared in place (:func:`dem.h5check.clear_stale_flags`) or, where that cannot be done
+        (a file shorter than its superblock says), is rewritten cleanly (its complete frames
+        copied to a temporary file renamed into place). A truncated or foreign file is refused
+        with :class:`ParticleFileError` before anything is written.
     keep_until : float, optional
         With ``resume``: also drop the frames later than this time, s (a run restarted from a
         checkpoint at that time then appends its own frames after it).
@@ -230,6 +250,9 @@ class ParticleFileWriter:
     ------
     ParticleFileBusyError
         If another writer (in any process) has the same file open.
+    ParticleFileError
+        With ``resume``: the existing file is not HDF5, truncated, damaged, or of another
+        layout or format version.
     """
 
     def __init__(
@@ -311,28 +334,53 @@ class ParticleFileWriter:
                 tmp.unlink()
 
     def _rewrite_clean(self):
-        """Copy a file whose writer was killed into a clean file of the same name."""
+        """Copy the committed frames of a file whose writer was killed into a clean file of the
+        same name (when its stale flags cannot be cleared in place)."""
         tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        series = {"time"} | {f"bodies/{k}" for k in _SERIES}
         try:
-            with _open_for_reading(self.path) as src, h5py.File(tmp, "w", libver=_LIBVER) as dst:
+            with (
+                open_killed_run_file(self.path, repair=False, writer_lock_held=True) as src,
+                h5py.File(tmp, "w", libver=_LIBVER) as dst,
+            ):
+                check_layout(src, self.path, need_frames=False)
+                n = _committed_frames(src)
                 for key, value in src.attrs.items():
                     dst.attrs[key] = value
-                for name in src:
-                    src.copy(src[name], dst, name=name)
+
+                def copy(name, obj):
+                    parent = name.rpartition("/")[0]
+                    if isinstance(obj, h5py.Group):
+                        group = dst.require_group(name)
+                        for key, value in obj.attrs.items():
+                            group.attrs[key] = value
+                    elif name in series:  # the frames of the killed writer's last append go
+                        ds = dst.create_dataset(
+                            name, data=obj[:n], maxshape=obj.maxshape, chunks=obj.chunks
+                        )
+                        for key, value in obj.attrs.items():
+                            ds.attrs[key] = value
+                    else:
+                        if parent:
+                            dst.require_group(parent)
+                        src.copy(obj, dst, name=name)
+
+                src.visititems(copy)
             os.replace(tmp, self.path)
         finally:
             if tmp.exists():
                 tmp.unlink()
 
     def _open_resumed(self):
+        sb = read_superblock(self.path, strict=False)  # no HDF5, damaged: refused untouched
+        if sb.open_for_writing:  # left by a killed writer (this one holds the writer lock)
+            if not clear_stale_flags(self.path, writer_lock_held=True):
+                self._rewrite_clean()  # shorter than its superblock says, or not writable
+        else:
+            read_superblock(self.path)  # a truncated file is refused before any write
+        f = h5py.File(self.path, "r+", libver=_LIBVER)
         try:
-            f = h5py.File(self.path, "r+", libver=_LIBVER)
-        except OSError as err:
-            if "already open for write" not in str(err):
-                raise
-            self._rewrite_clean()  # flags of a killed writer: only a SWMR reader may open it
-            f = h5py.File(self.path, "r+", libver=_LIBVER)
-        try:
+            check_layout(f, self.path, need_frames=False)
             self._check_matches(f)
             n = _committed_frames(f)
             if self._keep_until is not None:
@@ -588,15 +636,16 @@ def read_particle_file(path):
     Returns
     -------
     ParticleRun
+
+    Raises
+    ------
+    ParticleFileError
+        The file is missing, empty, not HDF5, truncated, damaged, of another layout or
+        format version, or holds no frame.
     """
     path = Path(path)
     with _open_for_reading(path) as f:
-        version = f.attrs.get("format_version")
-        if version is None or int(version) > FORMAT_VERSION:
-            raise ValueError(
-                f"{path}: format_version {version!r} not readable (<= {FORMAT_VERSION})"
-            )
-        n = _committed_frames(f)
+        n = check_layout(f, path)
         b = f["bodies"]
         return ParticleRun(
             path=path,
@@ -612,6 +661,33 @@ def read_particle_file(path):
                 else np.full(b["diameter"].shape[0], np.nan)
             ),
         )
+
+
+def check_particle_file(path):
+    """Check that a particle run file can be read and holds a frame, changing nothing.
+
+    Unlike :func:`read_particle_file` it does not clear the flags of a killed writer (the file
+    is then read through a patched view of its superblock,
+    :func:`dem.h5check.open_killed_run_file`), so a command refused afterwards leaves it as it
+    was.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    int
+        The number of committed frames.
+
+    Raises
+    ------
+    ParticleFileError
+        As :func:`read_particle_file`.
+    """
+    path = Path(path)
+    with open_run_file(path, repair=False) as f:
+        return check_layout(f, path)
 
 
 def export_paraview(run, folder, *, stem="particles", every=1):

@@ -5,7 +5,9 @@ its metrics (``metrics.json``), figures (PNG) and ``report.md`` go to ``DIR/resu
 (created). With two folders (e.g. the spheres run and the gravel run) each report also shows
 the other run's numbers. ``--reference`` names the paper's reference TOML (default
 ``../shared/reference/seed_paper_results.toml`` relative to the repository; a missing file
-leaves the paper column empty). Returns 0 on success, 2 on a usage error.
+leaves the paper column empty). Returns 0 on success, 2 on a usage error or a run file that
+cannot be read (missing, empty, not HDF5, truncated, foreign, no frame: one line
+``gravelfoam: error: ...`` naming the file and the problem, and nothing is written).
 """
 
 import argparse
@@ -19,6 +21,7 @@ from postprocess.report import (
     write_metrics_json,
     write_report,
 )
+from postprocess.runfile import ParticleFileError
 
 __all__ = ["main", "build_parser", "RESULTS_DIR"]
 
@@ -105,7 +108,11 @@ def main(argv=None):
     try:
         for d in dirs:
             print(f"post: analysing {d / PARTICLE_FILE}", flush=True)
-            analyses.append(analyse_run(d, gap=args.gap))
+            try:
+                analyses.append(analyse_run(d, gap=args.gap))
+            except ParticleFileError as exc:
+                print(f"gravelfoam: error: {exc}", file=sys.stderr)
+                return 2
         figures = []
         for a in analyses:
             out = a.folder / RESULTS_DIR

@@ -16,19 +16,25 @@ spheres, e.g. solid volume, count only the bodies still in the run).
 
 Only the small static arrays are read on opening; a frame's time series are read when asked
 for. A frame counts only if ``/time`` and every body series hold it (a writer killed mid-frame
-leaves a partial frame that is ignored). The file is opened in HDF5 SWMR read mode when its
-format allows, so a run that is still being written can be post-processed.
+leaves a partial frame that is ignored). The file is opened and checked by
+:func:`dem.h5check.open_run_file` and :func:`dem.h5check.check_layout`: in HDF5 SWMR read mode
+while its writer is alive (so a run that is still being written can be post-processed), with
+the stale flags of a killed writer cleared, and never with a risk of a hang: a truncated,
+foreign (another layout or ``format_version``) or empty (no frame) file is refused with
+:class:`dem.h5check.ParticleFileError` naming the file and the problem.
 
-This module reads files only; it does not import the DEM.
+This module reads files only; of the DEM it imports only :mod:`dem.h5check` (h5py and the
+standard library, no Numba).
 """
 
 from dataclasses import dataclass
 from pathlib import Path
 
-import h5py
 import numpy as np
 
-__all__ = ["Frame", "MemberSpheres", "RunFile", "rotate_vectors"]
+from dem.h5check import ParticleFileError, check_layout, open_run_file
+
+__all__ = ["Frame", "MemberSpheres", "ParticleFileError", "RunFile", "rotate_vectors"]
 
 _SERIES = ("position", "velocity", "quaternion", "angular_velocity")
 
@@ -108,6 +114,13 @@ class RunFile:
     path : str or Path
         The ``particles.h5`` file.
 
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    dem.h5check.ParticleFileError
+        Empty, not HDF5, truncated, damaged, of another layout or format version, or no frame.
+
     Attributes
     ----------
     path : Path
@@ -132,20 +145,10 @@ class RunFile:
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"particle run file {self.path} not found")
-        try:
-            self._file = h5py.File(self.path, "r", swmr=True)
-        except OSError:
-            self._file = h5py.File(self.path, "r")
+        self._file = open_run_file(self.path)
         f = self._file
         try:
-            missing = [
-                k
-                for k in ("time", "bodies", "shapes") + tuple(f"bodies/{s}" for s in _SERIES)
-                if k not in f
-            ]
-            if missing:
-                raise ValueError(f"{self.path}: not a particle run file (missing {missing})")
-            n = min([f["time"].shape[0]] + [f["bodies"][s].shape[0] for s in _SERIES])
+            n = check_layout(f, self.path)
             self.time = np.asarray(f["time"][:n], dtype=np.float64)
             self.diameter = np.asarray(f["bodies/diameter"][()], dtype=np.float64)
             self.mass = np.asarray(f["bodies/mass"][()], dtype=np.float64)
@@ -166,6 +169,11 @@ class RunFile:
             scene = f.attrs.get("scene", "")
             self.scene_text = scene.decode() if isinstance(scene, bytes) else str(scene)
             self.n_bed_bodies = int(f.attrs.get("n_bed_bodies", 0))
+        except (OSError, RuntimeError, KeyError, TypeError, ValueError) as exc:
+            self.close()
+            if isinstance(exc, ParticleFileError):
+                raise
+            raise ParticleFileError(f"{self.path} cannot be read: {exc}") from None
         except BaseException:
             self.close()
             raise
