@@ -9,7 +9,9 @@
 ``gravelfoam post DIR [DIR2] [--reference TOML]``
     Post-process run folders (metrics.json, figures, report) into DIR/results.
 ``gravelfoam case SCENE... --out ROOT``
-    Run each scene into ROOT/<scene name>, then post-process them side by side.
+    Run each scene into ROOT/<scene name>, then post-process them side by side. Every scene
+    is checked (names distinct, each run set up as far as it can be without writing) before
+    the first one runs.
 ``gravelfoam foam SCENE.toml --out DIR [--overwrite | --resume]``
     Generate and run a fluid-only OpenFOAM scene (``[foam_case]``, :mod:`coupling.foam_scene`)
     in DIR/fluid: blockMesh, setFields, (decomposePar,) the solver with progress,
@@ -40,15 +42,32 @@ from coupling.run_folder import RunFolderError
 RESOLVED_SCENE = "scene.resolved.toml"
 
 
-def _run_scene(scene_path, out_dir, overwrite, resume=False):
-    scene = load_scene(scene_path)
+def _make_run(scene, out_dir, overwrite, resume=False):
+    """The driver of a loaded scene; its constructor checks the run (steps, memory, the
+    coupled case and stability) before anything is written."""
     if scene.fluid == "coupled":
         from coupling.coupled_driver import CoupledRun
 
-        return CoupledRun(scene, out_dir, overwrite=overwrite, resume=resume).run()
+        return CoupledRun(scene, out_dir, overwrite=overwrite, resume=resume)
     from coupling.dem_driver import DemRun
 
-    return DemRun(scene, out_dir, overwrite=overwrite, resume=resume).run()
+    return DemRun(scene, out_dir, overwrite=overwrite, resume=resume)
+
+
+def _run_scene(scene_path, out_dir, overwrite, resume=False):
+    return _make_run(load_scene(scene_path), out_dir, overwrite, resume).run()
+
+
+def _refuse_shared_names(paths, scenes):
+    """``gravelfoam case``: two scenes of one name would run into the same folder."""
+    seen = {}
+    for path, scene in zip(paths, scenes, strict=True):
+        if scene.name in seen:
+            raise SceneError(
+                f"{path}: name = {scene.name!r}: the same as in {seen[scene.name]}; "
+                "`gravelfoam case` runs each scene into ROOT/<name>, so names must differ"
+            )
+        seen[scene.name] = path
 
 
 def _run_error(exc):
@@ -153,11 +172,11 @@ def main(argv=None):
         if args.command == "post":
             return _post(args.dirs, args.reference)
         scenes = [load_scene(p) for p in args.scenes]  # check all before running any
-        dirs = []
-        for path, scene in zip(args.scenes, scenes, strict=True):
-            out = args.out / scene.name
-            _run_scene(path, out, args.overwrite)
-            dirs.append(out)
+        _refuse_shared_names(args.scenes, scenes)
+        dirs = [args.out / scene.name for scene in scenes]
+        runs = [_make_run(s, d, args.overwrite) for s, d in zip(scenes, dirs, strict=True)]
+        for run in runs:
+            run.run()
         return _post(dirs, args.reference)
     except (SceneError, RunFolderError, FoamNotInstalledError) as exc:
         print(f"gravelfoam: error: {exc}", file=sys.stderr)

@@ -19,12 +19,26 @@ Decisions written down here:
 
 * Ints are accepted where floats are expected, bools never are; integer fields take ints only.
   Non-finite floats (TOML's ``inf``/``nan``) are rejected everywhere.
+* Every number has physical bounds, written once, in the reader of its section (and listed
+  in the section's dataclass docstring): gravity components within +-:data:`GRAVITY_MAX`,
+  coordinates within +-:data:`COORD_MAX`, diameters in :data:`DIAMETER_RANGE`, times up to
+  :data:`TIME_MAX` and at most :data:`MAX_FRAMES` output frames, so that no accepted value
+  overflows, underflows, makes a step zero or a run endless. (The number of DEM steps and
+  the memory a run needs depend on the step the time-step code picks and on this machine:
+  :mod:`coupling.run_budget` checks them when a run is set up, before anything is written.)
+  Explicit bodies may not start faster than ``run.max_speed`` (they would be a fault at the
+  first step). A file that nests tables or arrays more than :data:`MAX_DEPTH` levels deep
+  is refused.
 * ``time.dt = "auto"`` is stored as ``TimeConfig.dt = None``; a gate-less wall has
   ``remove_at = None``; ``impact_velocity = 0`` and ``packing.n_sets = 0`` keep meaning "auto"
   (the time-step code and the packer choose), they are not resolved here.
 * A plane wall's normal is normalised (unless it already has unit length to 1e-14, which keeps
   the resolved-scene round trip exact). Walls are "inside the domain" when the plane's point or
   all four rectangle corners lie in the closed domain box (tolerance 1e-9 of its diagonal).
+* A wall's own material keys (``youngs_modulus``, ``poisson_ratio``, ``restitution``,
+  ``rigid``) are each optional, an absent one meaning the particles' value; ``rigid = true``
+  excludes the two elastic constants. The resolved scene lists only those given (``rigid``
+  only when true), so a scene without them resolves to the same text as before they existed.
 * ``packing.fill_height`` may not exceed the packing region's height.
 * ``packing.bed_height`` > 0 adds a movable bed: a layer of the same particles rained over the
   whole domain floor before the block, so the block's region must start at or above the bed's
@@ -35,7 +49,10 @@ Decisions written down here:
 * Paths (``particles.csv``) are relative to the folder the scene file is in, and must stay in
   it after resolving ``..`` and symlinks.
 * ``[coupled]`` is only allowed (and ``coupled.cell_size`` required) when ``fluid = "coupled"``;
-  the cell size may not exceed the smallest domain extent.
+  the cell size may not exceed the smallest domain extent, and must divide every extent into
+  a whole number of cells (to :data:`CELL_FIT_TOL` of a cell): the fluid mesh is made of cubes
+  of exactly that size, so the checks, the run log and the mesh agree; a size that does not
+  divide is refused with the two nearest sizes that do.
 * Shape names come from :data:`dem.shape_table.SHAPE_NAMES` (the paper's Table 2, a module
   without Numba, so validation stays fast).
 
@@ -58,7 +75,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from coupling.toml_write import dumps_toml, write_text_atomic
+from coupling.toml_write import dumps_toml, escape_control_characters, write_text_atomic
 
 __all__ = [
     "SceneError",
@@ -91,6 +108,7 @@ FLUID_MODES = ("none", "quiescent", "coupled")
 DRAG_LAWS = ("di_felice", "schiller_naumann", "gidaspow", "beetstra", "tang")
 DAMPING_MAPPINGS = ("paper", "hertz")
 WALL_KINDS = ("plane", "rectangle")
+WALL_MATERIAL_KEYS = ("youngs_modulus", "poisson_ratio", "restitution", "rigid")
 PARTICLE_SOURCES = ("generated", "explicit")
 PACKING_METHODS = ("rain",)
 COUPLING_MODES = ("unresolved", "resolved")
@@ -100,6 +118,21 @@ CSV_REQUIRED_COLUMNS = ("x", "y", "z", "diameter")
 CSV_OPTIONAL_COLUMNS = ("vx", "vy", "vz", "wx", "wy", "wz", "shape")
 _NAME_PATTERN = re.compile(r"[A-Za-z0-9_-]{1,64}")
 _REQUIRED = object()
+#: Largest gravity component, m/s^2 (the fluid case's bound, :class:`coupling.foam_case`).
+GRAVITY_MAX = 100.0
+#: Largest coordinate of the domain corners (and the water level), m.
+COORD_MAX = 1e4
+#: Smallest and largest body diameter, m.
+DIAMETER_RANGE = (1e-6, 10.0)
+#: Longest simulated time (``time.end``, ``run.checkpoint_interval``), s.
+TIME_MAX = 1e6
+#: Most output frames of a run, ``time.end / time.output_interval``.
+MAX_FRAMES = 1_000_000
+#: Deepest nesting of tables and arrays in a scene file (the schema itself needs 5: the top,
+#: ``particles``, ``bodies``, a body, its ``position``).
+MAX_DEPTH = 16
+#: A cell size fits an extent when ``extent / cell_size`` is this close to a whole number.
+CELL_FIT_TOL = 1e-6
 
 Vec3 = tuple[float, float, float]
 
@@ -155,7 +188,7 @@ class MaterialConfig:
     Attributes
     ----------
     density : float
-        Solid density, kg/m^3, (0, 20000].
+        Solid density, kg/m^3, [10, 20000].
     youngs_modulus : float
         Young's modulus E, Pa, [1e4, 1e12].
     poisson_ratio : float
@@ -200,6 +233,19 @@ class WallConfig:
         Particle-wall friction coefficient, [0, 2].
     remove_at : float or None
         Simulated time at which the wall is removed (the gate), s; None = never.
+    youngs_modulus : float or None
+        The wall's own Young's modulus, Pa, [1e4, 1e12]; None = the particles'.
+    poisson_ratio : float or None
+        The wall's own Poisson ratio, (0, 0.5); None = the particles'.
+    restitution : float or None
+        Restitution of a particle-wall impact, (0, 1]; None = ``material.restitution``.
+    rigid : bool
+        A rigid wall: E* = E / (1 - nu^2) of the particles alone; excludes
+        ``youngs_modulus`` and ``poisson_ratio``.
+
+    Without any of the last four keys a wall is a half-space of the particles' material
+    (E* = E / (2 (1 - nu^2))), as before walls had a material; see :mod:`dem.walls` for the
+    effective modulus and the mixing rule (the wall's value when given, else the particles').
     """
 
     name: str
@@ -211,6 +257,10 @@ class WallConfig:
     edge_v: Vec3 | None = None
     friction: float = 0.5
     remove_at: float | None = None
+    youngs_modulus: float | None = None
+    poisson_ratio: float | None = None
+    restitution: float | None = None
+    rigid: bool = False
 
     @property
     def unit_normal(self) -> Vec3:
@@ -242,11 +292,11 @@ class PackingConfig:
     fill_height : float
         Height of the block above ``region_lower[2]``, m, (0, region height].
     n_sets : int
-        Number of size-distribution sets to rain in; 0 = chosen by the packer.
+        Number of size-distribution sets to rain in, [0, 1e6]; 0 = chosen by the packer.
     settle_kinetic_energy : float
-        Settling stops when the kinetic energy per mass falls below this, J/kg, > 0.
+        Settling stops when the kinetic energy per mass falls below this, J/kg, [1e-12, 1e3].
     max_settle_time : float
-        Upper bound on the settling time, s, > 0.
+        Upper bound on the settling time, s, (0, 1000].
     solid_fraction_guess : float
         Expected solid fraction of the packed block, [0.3, 0.74] (sizes the particle count).
     bed_height : float
@@ -272,7 +322,8 @@ class GeneratedParticles:
     Attributes
     ----------
     diameters : tuple of float
-        Volume-equivalent diameters of the size classes, m, > 0, strictly increasing, (K,).
+        Volume-equivalent diameters of the size classes, m, each in [1e-6, 10], strictly
+        increasing, (K,).
     volume_fractions : tuple of float
         Solid-volume fraction of each class, each >= 0, summing to 1, (K,).
     shapes : tuple of str
@@ -368,17 +419,18 @@ class TimeConfig:
     Attributes
     ----------
     end : float
-        End time, s, > 0.
+        End time, s, (0, 1e6].
     output_interval : float
-        Time between outputs, s, (0, end].
+        Time between outputs, s, (0, end], at least end / 1e6 (:data:`MAX_FRAMES`).
     dt : float or None
-        DEM time step, s; None = "auto" (Rayleigh and Hertz criteria).
+        DEM time step, s, [1e-12, 1]; None = "auto" (Rayleigh and Hertz criteria).
     rayleigh_fraction : float
         Safety fraction of the Rayleigh time, [0.01, 0.5].
     steps_per_contact : int
-        Minimum steps per Hertz contact duration, >= 5.
+        Minimum steps per Hertz contact duration, [5, 10000].
     impact_velocity : float
-        Impact speed for the Hertz contact time, m/s, >= 0; 0 = from gravity and domain height.
+        Impact speed for the Hertz contact time, m/s, [0, 1000]; 0 = from gravity and domain
+        height.
     allow_unsafe_dt : bool
         Accept an explicit ``dt`` above the safe step.
     """
@@ -415,11 +467,11 @@ class FluidProperties:
     Attributes
     ----------
     density, viscosity : float
-        Water density, kg/m^3, and dynamic viscosity, Pa s, both > 0.
+        Water density, kg/m^3, [0.01, 2e4], and dynamic viscosity, Pa s, [1e-6, 1000].
     water_level : float
-        Free-surface height, m; not above the domain top.
+        Free-surface height, m, [-1e4, the domain top].
     air_density, air_viscosity : float
-        Air density, kg/m^3, and dynamic viscosity, Pa s, both > 0.
+        Air density, kg/m^3, [0.01, 2e4], and dynamic viscosity, Pa s, [1e-6, 1000].
     drag_law : str
         One of :data:`DRAG_LAWS`.
     added_mass : float
@@ -442,15 +494,18 @@ class CoupledConfig:
     Attributes
     ----------
     cell_size : float
-        Fluid mesh cell edge, m, > 0, not above the smallest domain extent.
+        Fluid mesh cell edge, m, > 0, not above the smallest domain extent, dividing every
+        extent into whole cells (the memory of the mesh is checked when a run is set up:
+        :mod:`coupling.run_budget`).
     kernel_width : float
-        Smoothing kernel width for ``void_fraction = "kernel"``, m; default 3 d_max.
+        Smoothing kernel width for ``void_fraction = "kernel"``, m, (0, the largest domain
+        extent]; default 3 d_max.
     mode : str
         ``"unresolved"`` or ``"resolved"``.
     fluid_dt : float
-        Fluid time step, s, > 0.
+        Fluid time step, s, [1e-7, 1].
     fluid_steps_per_macro : int
-        Fluid steps per coupling (macro) step, >= 1.
+        Fluid steps per coupling (macro) step, [1, 10000].
     free_surface : bool
         Transport the VOF free surface (off for fully submerged scenes).
     void_fraction : str
@@ -463,7 +518,7 @@ class CoupledConfig:
         the two advance at once; the fluid sees the particles one macro step late and Ksl
         (the drag coefficients) two.
     n_procs : int
-        MPI ranks for the fluid, >= 1.
+        MPI ranks for the fluid, [1, 4096].
     """
 
     cell_size: float
@@ -485,11 +540,11 @@ class RunConfig:
     Attributes
     ----------
     checkpoint_interval : float
-        Simulated time between checkpoints, s, >= 0; 0 = off.
+        Simulated time between checkpoints, s, [0, 1e6]; 0 = off.
     stop_on_leave : str
         What a particle leaving the domain does: ``"stop"``, ``"remove"`` or ``"ignore"``.
     max_speed : float
-        A particle faster than this is a fault, m/s, > 0.
+        A particle faster than this is a fault, m/s, [1e-3, 1e4].
     """
 
     checkpoint_interval: float = 0.0
@@ -540,7 +595,10 @@ class Scene:
 
 def _short(value: object, limit: int = 80) -> str:
     """``repr`` of a value, cut to ``limit`` characters for messages."""
-    text = repr(value)
+    try:
+        text = repr(value)
+    except RecursionError:
+        text = f"<{type(value).__name__} nested too deeply to show>"
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
@@ -708,20 +766,30 @@ class _Table:
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise self.error(key, value, f"must be one of {listed}{hint}")
 
-    def vec(self, key: str, default: object = _REQUIRED) -> Vec3:
-        """A list of 3 finite numbers, as a tuple of floats."""
+    def vec(self, key: str, default: object = _REQUIRED, bound: float | None = None) -> Vec3:
+        """A list of 3 finite numbers (each in ``[-bound, bound]`` when given), as floats."""
         value = self._raw(key, default, "a list of 3 numbers")
-        return self.check_vec(key, value)
+        return self.check_vec(key, value, bound)
 
-    def check_vec(self, key: str, value: object) -> Vec3:
-        """Check that ``value`` is a list of 3 finite numbers; return it as floats."""
+    def check_vec(self, key: str, value: object, bound: float | None = None) -> Vec3:
+        """Check that ``value`` is a list of 3 finite numbers (each within +-``bound`` when
+        given); return it as floats."""
         if (
             not isinstance(value, list | tuple)
             or len(value) != 3
             or not all(_is_finite_number(c) for c in value)
         ):
             raise self.error(key, value, "must be a list of 3 finite numbers [x, y, z]")
-        return tuple(float(c) for c in value)
+        out = tuple(float(c) for c in value)
+        for axis, c in enumerate(out):
+            if bound is not None and abs(c) > bound:
+                raise self.error(
+                    key,
+                    value,
+                    f"out of range: each component must be in [{_num(-bound)}, {_num(bound)}] "
+                    f"({'xyz'[axis]}: {_num(c)})",
+                )
+        return out
 
     def array(self, key: str, default: object = _REQUIRED, what: str = "a list") -> list:
         """A non-empty TOML array."""
@@ -751,7 +819,7 @@ class _Table:
 def _read_domain(top: _Table) -> DomainConfig:
     t = top.sub("domain", required=True)
     t.expect_keys(("lower", "upper", "periodic_y"))
-    lower, upper = t.vec("lower"), t.vec("upper")
+    lower, upper = t.vec("lower", bound=COORD_MAX), t.vec("upper", bound=COORD_MAX)
     periodic_y = t.flag("periodic_y", False)
     for axis, lo, up in zip("xyz", lower, upper, strict=True):
         if not up > lo:
@@ -769,7 +837,7 @@ def _read_material(top: _Table) -> MaterialConfig:
     t.expect_keys(MaterialConfig.__slots__)
     friction = t.number("friction", 0.5, 0.0, 2.0)
     return MaterialConfig(
-        density=t.number("density", 2650.0, 0.0, 20000.0, lo_open=True),
+        density=t.number("density", 2650.0, 10.0, 20000.0),
         youngs_modulus=t.number("youngs_modulus", 5e10, 1e4, 1e12),
         poisson_ratio=t.number("poisson_ratio", 0.33, 0.0, 0.5, lo_open=True, hi_open=True),
         restitution=t.number("restitution", 0.7, 0.0, 1.0, lo_open=True),
@@ -782,7 +850,7 @@ def _read_material(top: _Table) -> MaterialConfig:
 
 def _unit_or_normalised(t: _Table, key: str, v: Vec3) -> Vec3:
     """Normalise a nonzero vector (kept as is when already of unit length to 1e-14)."""
-    norm = math.sqrt(sum(c * c for c in v))
+    norm = math.hypot(*v)  # no overflow or underflow of the squares
     if norm == 0.0:
         raise t.error(key, list(v), "must be a nonzero vector")
     if abs(norm - 1.0) <= 1e-14:
@@ -804,14 +872,36 @@ def _domain_tol(domain: DomainConfig) -> float:
     return 1e-9 * math.sqrt(sum(e * e for e in domain.extent))
 
 
+def _read_wall_material(t: _Table) -> dict:
+    """The wall's own material keys (each optional; absent = the particles' value)."""
+    rigid = t.flag("rigid", False)
+    if rigid:
+        for key in ("youngs_modulus", "poisson_ratio"):
+            if t.has(key):
+                raise t.error(
+                    key,
+                    t.data[key],
+                    "must not be given with rigid = true (a rigid wall has no elastic "
+                    "constants): drop one of the two",
+                )
+    ranges = {
+        "youngs_modulus": {"lo": 1e4, "hi": 1e12},
+        "poisson_ratio": {"lo": 0.0, "hi": 0.5, "lo_open": True, "hi_open": True},
+        "restitution": {"lo": 0.0, "hi": 1.0, "lo_open": True},
+    }
+    own = {key: t.number(key, None, **r) if t.has(key) else None for key, r in ranges.items()}
+    return own | {"rigid": rigid}
+
+
 def _read_wall(t: _Table, material: MaterialConfig, domain: DomainConfig) -> WallConfig:
     kind = t.choice("kind", WALL_KINDS)
-    common = ("name", "kind", "friction", "remove_at")
+    common = ("name", "kind", "friction", "remove_at") + WALL_MATERIAL_KEYS
     specific = ("point", "normal") if kind == "plane" else ("origin", "edge_u", "edge_v")
     t.expect_keys(common + specific, context=f" of a {kind} wall")
     name = t.text("name", pattern=_NAME_PATTERN)
     friction = t.number("friction", material.wall_friction, 0.0, 2.0)
     remove_at = t.number("remove_at", None, 0.0) if t.has("remove_at") else None
+    own = _read_wall_material(t)
     tol = _domain_tol(domain)
     axis_names = "xyz"
     if kind == "plane":
@@ -826,7 +916,7 @@ def _read_wall(t: _Table, material: MaterialConfig, domain: DomainConfig) -> Wal
                 f"{_vec_text(domain.upper)}] along {axis_names[bad[1]]}",
             )
         return WallConfig(
-            name, kind, point=point, normal=normal, friction=friction, remove_at=remove_at
+            name, kind, point=point, normal=normal, friction=friction, remove_at=remove_at, **own
         )
     origin, edge_u, edge_v = t.vec("origin"), t.vec("edge_u"), t.vec("edge_v")
     for key, edge in (("edge_u", edge_u), ("edge_v", edge_v)):
@@ -843,6 +933,7 @@ def _read_wall(t: _Table, material: MaterialConfig, domain: DomainConfig) -> Wal
         edge_v=edge_v,
         friction=friction,
         remove_at=remove_at,
+        **own,
     )
     bad = _inside_box(wall.corners, domain.lower, domain.upper, tol)
     if bad is not None:
@@ -927,9 +1018,9 @@ def _read_packing(t: _Table, domain: DomainConfig) -> PackingConfig:
         region_upper=upper,
         fill_height=fill_height,
         method=method,
-        n_sets=t.integer("n_sets", 0, 0),
-        settle_kinetic_energy=t.number("settle_kinetic_energy", 1e-6, 0.0, lo_open=True),
-        max_settle_time=t.number("max_settle_time", 5.0, 0.0, lo_open=True),
+        n_sets=t.integer("n_sets", 0, 0, 1_000_000),
+        settle_kinetic_energy=t.number("settle_kinetic_energy", 1e-6, 1e-12, 1e3),
+        max_settle_time=t.number("max_settle_time", 5.0, 0.0, 1e3, lo_open=True),
         solid_fraction_guess=t.number("solid_fraction_guess", 0.6, 0.3, 0.74),
         bed_height=bed_height,
     )
@@ -950,7 +1041,7 @@ def _read_generated(t: _Table, domain: DomainConfig) -> GeneratedParticles:
     )
     raw_d = t.array("diameters", what="a list of diameters > 0, strictly increasing (m)")
     diameters = tuple(
-        t.check_float(f"diameters[{i}]", d, 0.0, lo_open=True) for i, d in enumerate(raw_d)
+        t.check_float(f"diameters[{i}]", d, *DIAMETER_RANGE) for i, d in enumerate(raw_d)
     )
     for i in range(1, len(diameters)):
         if not diameters[i] > diameters[i - 1]:
@@ -1090,11 +1181,15 @@ def _read_bodies_csv(t: _Table, key: str, path: Path, known):
             cols[name] = _csv_column(t, key, path, name, [r[index] for r in rows], lines)
         else:
             cols[name] = np.zeros(n)
-    bad = np.flatnonzero(~(cols["diameter"] > 0.0))
+    lo, hi = DIAMETER_RANGE
+    bad = np.flatnonzero(~((cols["diameter"] >= lo) & (cols["diameter"] <= hi)))
     if bad.size:
         i = int(bad[0])
         raise t.error(
-            key, path.name, f"line {lines[i]}: diameter = {_num(cols['diameter'][i])} must be > 0"
+            key,
+            path.name,
+            f"line {lines[i]}: diameter = {_num(cols['diameter'][i])} must be in "
+            f"[{_num(lo)}, {_num(hi)}] m",
         )
     if "shape" in header:
         index = header.index("shape")
@@ -1129,7 +1224,7 @@ def _read_bodies_inline(t: _Table, known):
         pos[i] = b.vec("position")
         vel[i] = b.vec("velocity", zero)
         omega[i] = b.vec("angular_velocity", zero)
-        diam.append(b.number("diameter", lo=0.0, lo_open=True))
+        diam.append(b.number("diameter", lo=DIAMETER_RANGE[0], hi=DIAMETER_RANGE[1]))
         shapes.append(b.choice("shape", known, "sphere"))
     arrays = {
         "position": pos,
@@ -1197,7 +1292,32 @@ def _check_overlaps(t: _Table, locate, arrays, labels, tolerance, domain) -> Non
         )
 
 
-def _read_explicit(t: _Table, domain: DomainConfig, scene_file: Path) -> ExplicitParticles:
+def _check_speeds(t: _Table, locate, arrays, labels, max_speed: float) -> None:
+    """No body may start faster than ``run.max_speed`` (translation, or its surface's spin)."""
+    with np.errstate(over="ignore"):
+        v = arrays["velocity"]
+        w = arrays["angular_velocity"]
+        speed = np.hypot(np.hypot(v[:, 0], v[:, 1]), v[:, 2])
+        spin = 0.5 * arrays["diameter"] * np.hypot(np.hypot(w[:, 0], w[:, 1]), w[:, 2])
+    checks = (
+        (speed, "velocity", "moves at"),
+        (spin, "angular_velocity", "spins at (its surface: |w| d / 2)"),
+    )
+    for value, name, what in checks:
+        bad = np.flatnonzero(~(value <= max_speed))
+        if bad.size:
+            i = int(bad[0])
+            raise t.error(
+                *locate(i, name),
+                f"{labels[i]} {what} {_num(value[i])} m/s, faster than run.max_speed = "
+                f"{_num(max_speed)} m/s: it would be a fault at the first step (bodies too "
+                f"fast: {bad.size})",
+            )
+
+
+def _read_explicit(
+    t: _Table, domain: DomainConfig, scene_file: Path, max_speed: float
+) -> ExplicitParticles:
     t.expect_keys(
         ("source", "csv", "bodies", "overlap_tolerance", "spheres_per_clump"),
         context=' for source = "explicit"',
@@ -1214,15 +1334,16 @@ def _read_explicit(t: _Table, domain: DomainConfig, scene_file: Path) -> Explici
         csv_path = _safe_scene_file(scene_file, t, "csv")
         arrays, shapes, labels = _read_bodies_csv(t, "csv", csv_path, known)
 
-        def locate(i: int) -> tuple[str, object]:
+        def locate(i: int, name: str = "position") -> tuple[str, object]:
             return "csv", t.data["csv"]
     else:
         arrays, shapes, labels = _read_bodies_inline(t, known)
 
-        def locate(i: int) -> tuple[str, object]:
-            return f"bodies[{i}].position", t.data["bodies"][i]["position"]
+        def locate(i: int, name: str = "position") -> tuple[str, object]:
+            return f"bodies[{i}].{name}", t.data["bodies"][i].get(name, [0.0, 0.0, 0.0])
 
     _check_bodies_in_domain(t, locate, arrays, labels, domain)
+    _check_speeds(t, locate, arrays, labels, max_speed)
     _check_overlaps(t, locate, arrays, labels, tolerance, domain)
     for array in arrays.values():
         array.setflags(write=False)
@@ -1235,32 +1356,45 @@ def _read_explicit(t: _Table, domain: DomainConfig, scene_file: Path) -> Explici
     )
 
 
-def _read_particles(top: _Table, domain: DomainConfig, scene_file: Path):
+def _read_particles(top: _Table, domain: DomainConfig, scene_file: Path, max_speed: float):
     t = top.sub("particles", required=True)
     source = t.choice("source", PARTICLE_SOURCES)
     if source == "generated":
         return _read_generated(t, domain)
-    return _read_explicit(t, domain, scene_file)
+    return _read_explicit(t, domain, scene_file, max_speed)
+
+
+def _read_output_interval(t: _Table, end: float) -> float:
+    """``time.output_interval`` in (0, end], with at most :data:`MAX_FRAMES` frames."""
+    interval = t.number("output_interval", lo=0.0, hi=end, lo_open=True)
+    if end / interval > MAX_FRAMES * (1.0 + 1e-9):
+        raise t.error(
+            "output_interval",
+            t.data["output_interval"],
+            f"out of range: time.end / output_interval = {_num(end / interval)} frames, more "
+            f"than {MAX_FRAMES}; must be >= {_num(end / MAX_FRAMES)} s",
+        )
+    return interval
 
 
 def _read_time(top: _Table) -> TimeConfig:
     t = top.sub("time", required=True)
     t.expect_keys(TimeConfig.__slots__)
-    end = t.number("end", lo=0.0, lo_open=True)
+    end = t.number("end", lo=0.0, hi=TIME_MAX, lo_open=True)
     dt_raw = t.data.get("dt", "auto")
     if dt_raw == "auto":
         dt = None
     elif _is_number(dt_raw):
-        dt = t.number("dt", lo=0.0, lo_open=True)
+        dt = t.number("dt", lo=1e-12, hi=1.0)
     else:
         raise t.error("dt", dt_raw, 'must be "auto" or a number > 0 (s)')
     return TimeConfig(
         end=end,
-        output_interval=t.number("output_interval", lo=0.0, hi=end, lo_open=True),
+        output_interval=_read_output_interval(t, end),
         dt=dt,
         rayleigh_fraction=t.number("rayleigh_fraction", 0.2, 0.01, 0.5),
-        steps_per_contact=t.integer("steps_per_contact", 20, 5),
-        impact_velocity=t.number("impact_velocity", 0.0, 0.0),
+        steps_per_contact=t.integer("steps_per_contact", 20, 5, 10_000),
+        impact_velocity=t.number("impact_velocity", 0.0, 0.0, 1e3),
         allow_unsafe_dt=t.flag("allow_unsafe_dt", False),
     )
 
@@ -1277,7 +1411,7 @@ def _read_fluid_properties(top: _Table, domain: DomainConfig) -> FluidProperties
     t = top.sub("fluid_properties")
     t.expect_keys(FluidProperties.__slots__)
     top_z = domain.upper[2]
-    water_level = t.number("water_level", top_z)
+    water_level = t.number("water_level", top_z, -COORD_MAX)
     if water_level > top_z:
         raise t.error(
             "water_level",
@@ -1286,12 +1420,82 @@ def _read_fluid_properties(top: _Table, domain: DomainConfig) -> FluidProperties
         )
     return FluidProperties(
         water_level=water_level,
-        density=t.number("density", 1000.0, 0.0, lo_open=True),
-        viscosity=t.number("viscosity", 8.9e-4, 0.0, lo_open=True),
-        air_density=t.number("air_density", 1.2, 0.0, lo_open=True),
-        air_viscosity=t.number("air_viscosity", 1.8e-5, 0.0, lo_open=True),
+        density=t.number("density", 1000.0, 1e-2, 2e4),
+        viscosity=t.number("viscosity", 8.9e-4, 1e-6, 1e3),
+        air_density=t.number("air_density", 1.2, 1e-2, 2e4),
+        air_viscosity=t.number("air_viscosity", 1.8e-5, 1e-6, 1e3),
         drag_law=t.choice("drag_law", DRAG_LAWS, "di_felice"),
         added_mass=t.number("added_mass", 0.5, 0.0, 1.0),
+    )
+
+
+def _fits(extents, h: float) -> bool:
+    """True when ``h`` (m) divides every extent (m) into whole cells (:data:`CELL_FIT_TOL`)."""
+    return all(abs(e / h - round(e / h)) <= CELL_FIT_TOL for e in extents)
+
+
+def nearest_fitting_cell_sizes(extents, h: float, search: int = 100_000):
+    """The nearest cell sizes at or below and at or above ``h`` that divide every extent.
+
+    Parameters
+    ----------
+    extents : sequence of float
+        Domain extents, m.
+    h : float
+        Requested cell size, m, in (0, min(extents)].
+    search : int
+        Sizes ``min(extents) / n`` tried each way from ``h``.
+
+    Returns
+    -------
+    (float or None, float or None)
+        The largest fitting size <= ``h`` and the smallest >= ``h`` (m; ``h`` itself when it
+        fits, see :data:`CELL_FIT_TOL`), None where the search finds none.
+    """
+    e_min = min(extents)
+    n0 = e_min / h
+
+    def first(counts):
+        counts = counts[counts >= 1]
+        if counts.size == 0:
+            return None
+        sizes = e_min / counts
+        ok = np.ones(counts.size, dtype=bool)
+        for e in extents:
+            cells = e / sizes
+            ok &= np.abs(cells - np.rint(cells)) <= CELL_FIT_TOL
+        hits = np.flatnonzero(ok)
+        return float(sizes[hits[0]]) if hits.size else None
+
+    up = math.ceil(n0)
+    smaller = first(np.arange(up, up + search, dtype=np.float64))
+    down = math.floor(n0)
+    larger = first(np.arange(down, max(down - search, 0), -1, dtype=np.float64))
+    return smaller, larger
+
+
+def _check_cell_fit(t: _Table, domain: DomainConfig, cell_size: float) -> None:
+    """Refuse a cell size that does not divide every domain extent into whole cells."""
+    extents = domain.extent
+    if _fits(extents, cell_size):
+        return
+    smaller, larger = nearest_fitting_cell_sizes(extents, cell_size)
+    counts = ", ".join(
+        f"{axis} {_num(e)} m / {_num(cell_size)} = {e / cell_size:.6g}"
+        for axis, e in zip("xyz", extents, strict=True)
+    )
+    if smaller is not None and larger is not None:
+        hint = f"the nearest sizes that do are {smaller:.12g} and {larger:.12g} m"
+    elif smaller is not None:
+        hint = f"the nearest size that does is {smaller:.12g} m (no larger one does)"
+    elif larger is not None:
+        hint = f"the nearest size that does is {larger:.12g} m (none near it below does)"
+    else:
+        hint = "no size near it does: make the domain extents whole multiples of one cell size"
+    raise t.error(
+        "cell_size",
+        t.data["cell_size"],
+        f"must divide every domain extent into a whole number of cells ({counts}); {hint}",
     )
 
 
@@ -1312,6 +1516,7 @@ def _read_coupled(top: _Table, fluid: str, domain: DomainConfig, d_max: float):
             t.data["cell_size"],
             f"out of range: must be in (0, {_num(smallest)}] (the smallest domain extent)",
         )
+    _check_cell_fit(t, domain, cell_size)
     mode = t.choice("mode", COUPLING_MODES, "unresolved")
     concurrent = t.flag("concurrent", False)
     if concurrent and mode == "resolved":
@@ -1323,15 +1528,17 @@ def _read_coupled(top: _Table, fluid: str, domain: DomainConfig, d_max: float):
         )
     return CoupledConfig(
         cell_size=cell_size,
-        kernel_width=t.number("kernel_width", 3.0 * d_max, 0.0, lo_open=True),
+        kernel_width=t.number("kernel_width", 0.0, 0.0, max(domain.extent), lo_open=True)
+        if t.has("kernel_width")
+        else 3.0 * d_max,
         mode=mode,
-        fluid_dt=t.number("fluid_dt", 5e-4, 0.0, lo_open=True),
-        fluid_steps_per_macro=t.integer("fluid_steps_per_macro", 1, 1),
+        fluid_dt=t.number("fluid_dt", 5e-4, 1e-7, 1.0),
+        fluid_steps_per_macro=t.integer("fluid_steps_per_macro", 1, 1, 10_000),
         free_surface=t.flag("free_surface", True),
         void_fraction=t.choice("void_fraction", VOID_FRACTION_METHODS, "divided"),
         eps_min=t.number("eps_min", 0.3, 0.05, 0.9),
         concurrent=concurrent,
-        n_procs=t.integer("n_procs", 1, 1),
+        n_procs=t.integer("n_procs", 1, 1, 4096),
     )
 
 
@@ -1339,9 +1546,9 @@ def _read_run(top: _Table) -> RunConfig:
     t = top.sub("run")
     t.expect_keys(RunConfig.__slots__)
     return RunConfig(
-        checkpoint_interval=t.number("checkpoint_interval", 0.0, 0.0),
+        checkpoint_interval=t.number("checkpoint_interval", 0.0, 0.0, TIME_MAX),
         stop_on_leave=t.choice("stop_on_leave", LEAVE_ACTIONS, "stop"),
-        max_speed=t.number("max_speed", 50.0, 0.0, lo_open=True),
+        max_speed=t.number("max_speed", 50.0, 1e-3, 1e4),
     )
 
 
@@ -1360,6 +1567,24 @@ _TOP_KEYS = (
     "coupled",
     "run",
 )
+
+
+def _check_depth(data: Mapping, scene_file) -> None:
+    """Refuse data nesting tables or arrays more than :data:`MAX_DEPTH` levels deep (looked
+    at without recursion, so that any depth gives this message)."""
+    stack = [(data, 1, "")]
+    while stack:
+        node, depth, where = stack.pop()
+        if depth > MAX_DEPTH:
+            raise SceneError(
+                f"{scene_file}: {_short(where, 60)[1:-1]} nests tables or arrays more than "
+                f"{MAX_DEPTH} levels deep (a scene needs at most 5)"
+            )
+        items = node.items() if isinstance(node, Mapping) else enumerate(node)
+        for key, value in items:
+            if isinstance(value, Mapping | list):
+                sub = f"{where}.{key}" if isinstance(key, str) else f"{where}[{key}]"
+                stack.append((value, depth + 1, sub.lstrip(".")))
 
 
 def scene_from_dict(data: Mapping, scene_file: str | Path = "<scene>") -> Scene:
@@ -1383,16 +1608,18 @@ def scene_from_dict(data: Mapping, scene_file: str | Path = "<scene>") -> Scene:
         For the first problem found.
     """
     scene_file = Path(scene_file)
+    _check_depth(data, scene_file)
     top = _Table(str(scene_file), "", data)
     top.expect_keys(_TOP_KEYS)
     name = top.text("name", pattern=_NAME_PATTERN)
     description = top.text("description", "")
     fluid = top.choice("fluid", FLUID_MODES, "none")
-    gravity = top.vec("gravity", [0.0, 0.0, -9.81])
+    gravity = top.vec("gravity", [0.0, 0.0, -9.81], bound=GRAVITY_MAX)
     domain = _read_domain(top)
     material = _read_material(top)
     walls = _read_walls(top, material, domain)
-    particles = _read_particles(top, domain, scene_file)
+    run = _read_run(top)
+    particles = _read_particles(top, domain, scene_file, run.max_speed)
     return Scene(
         name=name,
         description=description,
@@ -1406,7 +1633,7 @@ def scene_from_dict(data: Mapping, scene_file: str | Path = "<scene>") -> Scene:
         neighbours=_read_neighbours(top),
         fluid_properties=_read_fluid_properties(top, domain),
         coupled=_read_coupled(top, fluid, domain, particles.d_max),
-        run=_read_run(top),
+        run=run,
         source_path=scene_file.absolute(),
     )
 
@@ -1441,6 +1668,11 @@ def load_scene(path: str | Path) -> Scene:
         raise SceneError(f"{path}: not UTF-8 text: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{path}: TOML syntax error: {exc}") from None
+    except RecursionError:
+        raise SceneError(
+            f"{path}: tables or arrays nested too deeply to read (a scene needs at most 5 "
+            f"levels, {MAX_DEPTH} are allowed)"
+        ) from None
     return scene_from_dict(data, path)
 
 
@@ -1462,6 +1694,10 @@ def _wall_dict(w: WallConfig) -> dict:
             "edge_v": _vec_list(w.edge_v),
         }
     d |= {"friction": w.friction, "remove_at": w.remove_at}
+    # the wall's own material: only what is set (rigid only when true), so the resolved text
+    # of a scene without wall materials (and the checkpoints that carry it) stays as it was
+    d |= {key: getattr(w, key) for key in WALL_MATERIAL_KEYS[:3]}
+    d["rigid"] = True if w.rigid else None
     return d
 
 
@@ -1516,8 +1752,9 @@ def scene_to_dict(scene: Scene) -> dict:
     -------
     dict
         Only dict, list, str, int, float, bool; ``time.dt`` is ``"auto"`` when automatic,
-        keys whose value is "not set" (a wall's ``remove_at``, ``coupled`` without coupling)
-        are None. Explicit bodies are listed inline under ``particles.bodies``.
+        keys whose value is "not set" (a wall's ``remove_at`` and own material keys, its
+        ``rigid`` when false, ``coupled`` without coupling) are None. Explicit bodies are
+        listed inline under ``particles.bodies``.
     """
     t = scene.time
     return {
@@ -1583,6 +1820,6 @@ def write_resolved_scene(
         data["particles"]["csv"] = RESOLVED_BODIES_NAME
     header = (
         f"Resolved scene {scene.name!r}: every value explicit, defaults filled in.\n"
-        f"Written by gravelfoam from {scene.source_path}."
+        f"Written by gravelfoam from {escape_control_characters(str(scene.source_path))}."
     )
     return write_text_atomic(folder / RESOLVED_SCENE_NAME, dumps_toml(data, header=header))

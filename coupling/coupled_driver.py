@@ -1,5 +1,13 @@
 """Run a scene whose fluid is ``"coupled"``: OpenFOAM (demInterFoam) and the DEM, file-coupled.
 
+Before anything is written, the constructor checks what the run needs (the DEM step, the
+fluid case's ranges, the mesh's memory on this machine, the number of steps,
+:mod:`coupling.run_budget`) and the coupling's stability with the scene's own numbers
+(:meth:`CoupledRun.preflight`: the Courant number with the bodies' initial speeds and
+terminal velocity, the dense-bed feedback with the packing's solid fraction guess, or, for
+explicit bodies, with the void-fraction map of the bodies as given); a scene that fails is a
+:class:`coupling.config.SceneError` (``gravelfoam`` exit 2) and no folder is made.
+
 Steps of :meth:`CoupledRun.run`:
 
 1. check the scene and lock the output folder (as the DEM driver does), write
@@ -109,17 +117,24 @@ from coupling.checkpoint import (
     save_checkpoint,
 )
 from coupling.config import SceneError, scene_to_dict, write_resolved_scene
-from coupling.coupling_checks import check_coupling, report_findings, terminal_velocity
+from coupling.coupling_checks import (
+    CouplingStabilityError,
+    check_coupling,
+    report_findings,
+    terminal_velocity,
+)
 from coupling.dem_driver import DemRun, RunInterrupted
 from coupling.drag import CoupledFluidForces, momentum_exchange
 from coupling.errors import ExchangePeerDied, ExchangeTimeout, FoamAppError, FoamError
 from coupling.exchange import dem_endpoints
 from coupling.foam_case import (
+    CaseParameterError,
     CouplingSettings,
     FluidProperties,
     Numerics,
     RunControl,
     SlopeCase,
+    cell_count,
     generate_case,
     time_directories,
 )
@@ -127,6 +142,7 @@ from coupling.foam_io import read_n_cells, write_internal_field
 from coupling.foam_runner import LongRunningSolver
 from coupling.progress import Progress
 from coupling.resolved_forces import ResolvedForces
+from coupling.run_budget import check_run
 from coupling.run_folder import RunFolder, RunFolderError
 from coupling.toml_write import dumps_toml
 from coupling.void_fraction import (
@@ -153,6 +169,25 @@ CHECKED_FIELDS = ("U", "p", "gradp", "alpha.water", "forceDensity", "solidForcin
 #: The restart state the solver writes into each time folder it writes.
 FLUID_STATE = Path("uniform") / "demExchange"
 _STATE_STEP = re.compile(r"^\s*step\s+(\d+)\s*;", re.MULTILINE)
+#: The scene key behind each parameter of the fluid case (for its range errors).
+_CASE_KEYS = (
+    ("SlopeCase.length", "domain.upper[0] - domain.lower[0] (the fluid mesh's length)"),
+    ("SlopeCase.width", "domain.upper[1] - domain.lower[1] (the fluid mesh's width)"),
+    ("SlopeCase.depth", "domain.upper[2] - domain.lower[2] (the fluid mesh's depth)"),
+    ("SlopeCase.water_depth", "fluid_properties.water_level - domain.lower[2]"),
+    ("SlopeCase.cell_size", "coupled.cell_size"),
+    ("SlopeCase:", "coupled.cell_size"),
+    ("FluidProperties.rho_water", "fluid_properties.density"),
+    ("FluidProperties.mu_water", "fluid_properties.viscosity"),
+    ("FluidProperties.rho_air", "fluid_properties.air_density"),
+    ("FluidProperties.mu_air", "fluid_properties.air_viscosity"),
+    ("FluidProperties.gravity", "gravity"),
+    ("RunControl.end_time", "time.end"),
+    ("RunControl.delta_t", "coupled.fluid_dt"),
+    ("RunControl.max_delta_t", "coupled.fluid_dt"),
+    ("RunControl.write_interval", "time.output_interval"),
+    ("CouplingSettings.eps_min", "coupled.eps_min"),
+)
 
 
 class FluidDiverged(FoamError):
@@ -296,6 +331,9 @@ class CoupledRun:
         self._ck_index = 0
         self._pending = None  # macro step whose checkpoint waits for the fluid's fields
         self._case_dir = self._scene_text = None
+        #: bodies, steps, cells and memory (:func:`coupling.run_budget.check_run`)
+        self.estimate = None
+        self.preflight()
 
     # ------------------------------------------------------------------ messages
     def _log(self, text):
@@ -358,25 +396,26 @@ class CoupledRun:
         )
 
     # ------------------------------------------------------------------ checks
-    def _v_max(self, sim):
+    def _v_max(self, diameter, velocity):
+        """Largest particle speed expected, m/s, from the bodies' diameters (m, (B,)) and
+        velocities (m/s, (B, 3)): the faster of the terminal velocity (at most the free fall
+        over the domain height) and the fastest start, at most ``run.max_speed``."""
         s = self.scene
         g = float(np.linalg.norm(s.gravity))
         fp = s.fluid_properties
-        d = sim.bodies.diameter
+        d = np.asarray(diameter)
         w = terminal_velocity(float(d.max()), s.material.density, fp.density, fp.viscosity, g)
         fall = math.sqrt(2.0 * g * s.domain.extent[2])
-        v0 = float(np.sqrt((sim.bodies.velocity**2).sum(axis=1)).max())
+        v0 = float(np.sqrt((np.asarray(velocity) ** 2).sum(axis=1)).max())
         return min(s.run.max_speed, max(min(w, fall), v0))
 
-    def check(self, sim, eps_field):
-        """Run the coupling checks (warnings, and an error for a divergent scene)."""
+    def _findings(self, diameter, velocity, eps_bed):
+        """The coupling checks (:func:`coupling.coupling_checks.check_coupling`) for bodies
+        of these diameters (m) and velocities (m/s) and a bed of fluid fraction ``eps_bed``
+        (floored at ``coupled.eps_min``)."""
         s, fp = self.scene, self.scene.fluid_properties
-        d = sim.bodies.diameter
-        eps_bed = float(eps_field.min())
-        if s.particles.source == "generated":
-            eps_bed = min(eps_bed, 1.0 - s.particles.packing.solid_fraction_guess)
-        eps_bed = max(eps_bed, self.cfg.eps_min)
-        self.findings = check_coupling(
+        d = np.asarray(diameter)
+        return check_coupling(
             d_min=float(d.min()),
             d_max=float(d.max()),
             rho_s=s.material.density,
@@ -386,11 +425,109 @@ class CoupledRun:
             n_sub=self.n_sub,
             cell_size=self.cfg.cell_size,
             mode=self.cfg.mode,
-            v_max=self._v_max(sim),
-            eps_bed=eps_bed,
+            v_max=self._v_max(d, velocity),
+            eps_bed=max(eps_bed, self.cfg.eps_min),
             drag_law=fp.drag_law,
             g=float(np.linalg.norm(s.gravity)),
         )
+
+    def preflight(self):
+        """Refuse, before anything is written, a scene this run cannot carry out.
+
+        In order: the run's size (:func:`coupling.run_budget.check_run` with the coupled DEM
+        step and the fluid mesh: steps, memory of this machine), the fluid case's ranges
+        (:class:`coupling.foam_case.SlopeCase`), then the coupling's stability with the
+        scene's own numbers: first with the packing's solid fraction guess (generated) or a
+        dilute bed (explicit), then, for explicit bodies in unresolved mode, with the fluid
+        fraction of their void-fraction map on the mesh the run will have (what
+        :meth:`check` sees at the start, so it cannot refuse the scene later).
+
+        Raises
+        ------
+        coupling.config.SceneError
+            Naming the scene key, its value and the limit
+            (:class:`coupling.coupling_checks.CouplingStabilityError` for the stability).
+        """
+        s, c = self.scene, self.cfg
+        counts = tuple(cell_count(e, c.cell_size) for e in s.domain.extent)
+        n_steps = self.n_macro * self.n_sub
+        self.estimate = check_run(s, self.dem.shapes, self.dt, counts, n_steps=n_steps)
+        self.dem.estimate = self.estimate
+        try:
+            self.fluid_case()
+        except CaseParameterError as exc:
+            text = str(exc)
+            key = next((k for prefix, k in _CASE_KEYS if text.startswith(prefix)), "coupled")
+            raise SceneError(
+                f"{s.source_path}: {key}: out of range for the fluid case: {text}"
+            ) from None
+        p = s.particles
+        if p.source == "generated":
+            d, v = np.asarray(p.diameters), np.zeros((1, 3))
+            eps_bed = 1.0 - p.packing.solid_fraction_guess
+        else:
+            d, v, eps_bed = p.diameter, p.velocity, 1.0
+        self._refuse_unstable(self._findings(d, v, eps_bed))
+        if p.source == "explicit" and c.mode != "resolved":
+            eps = self._explicit_fluid_fraction(counts)
+            self._refuse_unstable(self._findings(d, v, float(eps.min())))
+
+    def _explicit_fluid_fraction(self, counts):
+        """The floored fluid fraction per cell of the explicit bodies as given (the map the
+        run builds at its start, on the grid its mesh will have)."""
+        s, c, p = self.scene, self.cfg, self.scene.particles
+        from dem.state import build_bodies
+
+        shapes = self.dem.shapes
+        bodies, spheres = build_bodies(
+            p.position,
+            p.diameter,
+            np.array([shapes.index(n) for n in p.shape]),
+            shapes.templates,
+            s.material.density,
+        )
+        # identity orientations: the member offsets are the world offsets
+        sph_pos = bodies.position[spheres.body] + spheres.offset
+        grid = UniformGrid.box(
+            s.domain.lower, s.domain.upper, counts, periodic=(False, s.domain.periodic_y, False)
+        )
+        vf = VoidFraction(
+            grid, method=c.void_fraction, eps_min=c.eps_min, kernel_width=c.kernel_width
+        )
+        volume = body_volumes(bodies.diameter)
+        cmap = vf.build(sph_pos, spheres.radius, spheres.first, volume)
+        return vf.fluid_fraction(cmap, volume).eps
+
+    def _refuse_unstable(self, findings):
+        """Raise CouplingStabilityError naming ``coupled.fluid_dt`` for error findings."""
+        errors = [f for f in findings if f.level == "error"]
+        if not errors:
+            return
+        c = self.cfg
+        parts = []
+        for f in errors:
+            if f.name == "courant":
+                v = f.value * c.cell_size / self.dt_macro
+                need = (
+                    f"needs a macro step <= {c.cell_size / v:.4g} s (Courant {f.limit:g}) or "
+                    f"coupled.cell_size >= {v * self.dt_macro / f.limit:.4g} m"
+                )
+            else:
+                need = f"needs a macro step <= {f.limit:.4g} s"
+            parts.append(f"coupling check {f.name}: {f.message}; {need}")
+        raise CouplingStabilityError(
+            f"{self.scene.source_path}: coupled.fluid_dt = {c.fluid_dt!r} s (macro step "
+            f"{self.dt_macro:.4g} s = fluid_dt x fluid_steps_per_macro = "
+            f"{c.fluid_steps_per_macro}): the coupled run would diverge: " + "; ".join(parts)
+        )
+
+    def check(self, sim, eps_field):
+        """Run the coupling checks (warnings, and an error for a divergent scene)."""
+        s = self.scene
+        eps_bed = float(eps_field.min())
+        if s.particles.source == "generated":
+            eps_bed = min(eps_bed, 1.0 - s.particles.packing.solid_fraction_guess)
+        self.findings = self._findings(sim.bodies.diameter, sim.bodies.velocity, eps_bed)
         for f in self.findings:
             if f.level == "ok":
                 self._log(f"coupling check {f.name}: ok: {f.message}")
@@ -419,6 +556,7 @@ class CoupledRun:
             RunFolder(self.out, s.name, overwrite=self.overwrite, resume=self.resume) as folder,
         ):
             scene_text = dumps_toml(scene_to_dict(s))
+            self._log(self.estimate.describe())
             if self.cfg.n_procs > 1:
                 warnings.warn(
                     "coupled.n_procs > 1 is not implemented; the fluid runs on one rank",

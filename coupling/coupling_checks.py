@@ -58,6 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coupling.config import SceneError
 from coupling.drag import drag_beta
 
 #: Particle Courant number above which a scene is refused / warned about.
@@ -69,8 +70,11 @@ UNRESOLVED_CELLS_PER_D = 3.0
 RESOLVED_CELLS_PER_D = 8.0
 
 
-class CouplingStabilityError(ValueError):
-    """The coupled scene would diverge with these settings (the message has the numbers)."""
+class CouplingStabilityError(SceneError):
+    """The coupled scene would diverge with these settings (the message has the numbers).
+
+    A :class:`coupling.config.SceneError`: an input error (``gravelfoam`` exit 2).
+    """
 
 
 class CouplingWarning(UserWarning):

@@ -1,6 +1,8 @@
 """Run a scene whose fluid is ``"none"`` (dry DEM) or ``"quiescent"`` (still water, no CFD).
 
-Steps: check the scene, prepare and lock the output folder, write ``scene.resolved.toml``,
+Steps: check the scene and what the run needs (:mod:`coupling.run_budget`: DEM steps and
+memory, refused in the constructor, before anything is written; the estimate is the first
+progress line), prepare and lock the output folder, write ``scene.resolved.toml``,
 build or pack the bodies (``packing.json`` reports the packing), then advance the DEM to
 ``time.end`` writing ``particles.h5`` every ``time.output_interval`` (frame 0 = the start,
 when the gate is still in place), with progress and an ETA on stderr; ParaView files
@@ -42,6 +44,7 @@ from coupling.checkpoint import (
 )
 from coupling.config import scene_to_dict, write_resolved_scene
 from coupling.progress import Progress
+from coupling.run_budget import check_run
 from coupling.run_folder import RunFolder, RunFolderError
 from coupling.scene_build import (
     contact_material,
@@ -159,6 +162,9 @@ class DemRun:
         #: then shortens ``dt`` to divide its macro step (so a scene packs the same in every
         #: fluid mode)
         self.pack_dt = self.dt
+        #: bodies, steps and memory of the run (:func:`coupling.run_budget.check_run`); a
+        #: coupled run sets it with its own step and fluid mesh
+        self.estimate = None if scene.fluid == "coupled" else check_run(scene, self.shapes, self.dt)
         #: bodies of the movable bed (the first ones), from the packing or ``packing.json``
         self.n_bed_bodies = 0
         self.progress = Progress(scene.name, 0.0, scene.time.end)
@@ -264,6 +270,8 @@ class DemRun:
             RunFolder(self.out, s.name, overwrite=self.overwrite, resume=self.resume) as folder,
         ):
             scene_text = dumps_toml(scene_to_dict(s))
+            if self.estimate is not None:
+                self._message(self.estimate.describe())
             if self.resume:
                 sim, next_frame = self._resumed_simulation(scene_text)
                 folder.mark_running()  # checked: from here on a failure is the run's

@@ -647,6 +647,8 @@ def _read_toml(path: Path) -> dict:
         raise SceneError(f"{path}: not UTF-8 text: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{path}: TOML syntax error: {exc}") from None
+    except RecursionError:
+        raise SceneError(f"{path}: tables or arrays nested too deeply to read") from None
 
 
 def load_foam_scene(path: str | Path) -> FoamScene:
@@ -679,7 +681,7 @@ def is_foam_scene(path: str | Path) -> bool:
     """
     try:
         data = tomllib.loads(Path(path).read_bytes().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError):
         return False
     return data.get("kind") == FOAM_SCENE_KIND or "foam_case" in data
 

@@ -3,8 +3,9 @@ bodies, time step), before any computing.
 
 Decisions: the automatic impact velocity for the Hertz criterion is the free-fall speed over
 the domain height, ``sqrt(2 g H)``; the time-step criteria use the smallest member sphere and
-the lightest body. A requested ``time.dt`` above the safe step is an error that prints the
-safe one, unless ``time.allow_unsafe_dt`` is set.
+the lightest body, and the Hertz one also the stiffest wall (a rigid wall's contact is
+shorter than a sphere pair's). A requested ``time.dt`` above the safe step is an error that
+prints the safe one, unless ``time.allow_unsafe_dt`` is set.
 """
 
 import math
@@ -53,10 +54,16 @@ def contact_material(scene):
 
 
 def walls_of(scene):
-    """The scene's walls as :class:`dem.walls.Wall` objects."""
+    """The scene's walls as :class:`dem.walls.Wall` objects (with their own materials)."""
     out = []
     for w in scene.walls:
         remove_at = math.inf if w.remove_at is None else float(w.remove_at)
+        own = {
+            "youngs_modulus": w.youngs_modulus,
+            "poisson_ratio": w.poisson_ratio,
+            "restitution": w.restitution,
+            "rigid": w.rigid,
+        }
         if w.kind == "plane":
             out.append(
                 Wall(
@@ -66,6 +73,7 @@ def walls_of(scene):
                     tuple(w.unit_normal),
                     friction=w.friction,
                     remove_at=remove_at,
+                    **own,
                 )
             )
         else:
@@ -78,6 +86,7 @@ def walls_of(scene):
                     edge_v=tuple(w.edge_v),
                     friction=w.friction,
                     remove_at=remove_at,
+                    **own,
                 )
             )
     return out
@@ -116,8 +125,15 @@ def time_step(scene, shapes, min_diameter):
         g = float(np.linalg.norm(scene.gravity))
         height = scene.domain.upper[2] - scene.domain.lower[2]
         v_imp = max(math.sqrt(2.0 * g * height), 0.1)
+    wall_moduli = {w.name: w.effective_modulus(mat) for w in walls_of(scene)}
     limit = safe_time_step(
-        mat, min_r, min_mass, v_imp, scene.time.rayleigh_fraction, scene.time.steps_per_contact
+        mat,
+        min_r,
+        min_mass,
+        v_imp,
+        scene.time.rayleigh_fraction,
+        scene.time.steps_per_contact,
+        wall_moduli=wall_moduli,
     )
     dt = scene.time.dt
     if dt is None:

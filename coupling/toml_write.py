@@ -9,7 +9,12 @@ keys, and values that are ``bool``, ``int``, ``float``, ``str``, lists of those,
   holds more than one of them (TOML inline tables must stay on one line);
 * ``None`` values are left out (TOML has no null): a missing key means "not set";
 * floats are written with :func:`repr`, which round-trips every finite double exactly, and
-  ``inf``/``nan`` with TOML's own spellings.
+  ``inf``/``nan`` with TOML's own spellings;
+* strings escape every control character (``\\uXXXX``), so they read back to the same text;
+  the header comment, where TOML allows no escapes and no control character but the tab,
+  shows them as escapes instead (:func:`escape_control_characters`), and lone surrogates (a
+  file name that is not UTF-8) the same way, so the file is valid UTF-8 TOML whatever the
+  caller puts in its header.
 
 Anything else (numpy scalars, tuples of mixed data, sets ...) raises :class:`TypeError`, so a
 caller cannot silently write a value that would read back differently.
@@ -34,6 +39,31 @@ _ESCAPES = {
     "\f": "\\f",
     "\r": "\\r",
 }
+
+
+def escape_control_characters(text: str) -> str:
+    """Return ``text`` with control characters (but the tab) and lone surrogates escaped.
+
+    ``\\n``, ``\\r`` and the like as in Python, the others as ``\\xNN`` / ``\\uXXXX``; a
+    backslash is kept as it is. The result is one line that TOML accepts in a comment and
+    UTF-8 can encode (for showing a file name in a header).
+
+    Parameters
+    ----------
+    text : str
+
+    Returns
+    -------
+    str
+    """
+    out = []
+    for ch in text:
+        code = ord(ch)
+        if ch == "\t" or not (code < 0x20 or code == 0x7F or 0xD800 <= code <= 0xDFFF):
+            out.append(ch)
+        else:
+            out.append(repr(ch)[1:-1])
+    return "".join(out)
 
 
 def _key(name: object) -> str:
@@ -114,7 +144,8 @@ def dumps_toml(data: Mapping, header: str = "") -> str:
     data : Mapping
         Top-level table: str keys; values as described in the module docstring.
     header : str, optional
-        Comment text put at the top, one ``# `` line per line of text.
+        Comment text put at the top, one ``# `` line per ``\\n``-separated line of it
+        (control characters in it shown escaped, see :func:`escape_control_characters`).
 
     Returns
     -------
@@ -126,7 +157,9 @@ def dumps_toml(data: Mapping, header: str = "") -> str:
     TypeError
         For a key that is not a str or a value of a type TOML cannot hold unambiguously.
     """
-    lines = [f"# {line}".rstrip() for line in header.splitlines()]
+    lines = [f"# {escape_control_characters(line)}".rstrip() for line in header.split("\n")]
+    if not header:
+        lines = []
     _table(data, (), lines)
     return "\n".join(lines).lstrip("\n") + "\n"
 

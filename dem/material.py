@@ -20,6 +20,11 @@ Damping mappings ``h(e)``:
   :mod:`dem.contact`; the paper's own case e = 0.7, h = 0.11 is off by only 0.003).
 * ``"hertz"``: the h for which this Hertz law gives exactly the requested restitution, found by
   solving the dimensionless impact equation (it depends on h only, not on the impact speed).
+
+Two bodies of different materials (a sphere against a wall of its own material, see
+:mod:`dem.walls`) combine as in Hertz theory, ``1/E* = (1 - nu1^2)/E1 + (1 - nu2^2)/E2``
+(:func:`hertz_modulus`; a rigid body adds nothing, so a rigid wall gives ``E1 / (1 - nu1^2)``,
+twice the same-material value).
 """
 
 import functools
@@ -109,6 +114,49 @@ def damping_ratio_hertz(restitution):
     return 0.5 * (lo + hi)
 
 
+def damping_ratio_for(restitution, mapping):
+    """The dashpot coefficient h of eq. 16 for a restitution and a mapping.
+
+    Parameters
+    ----------
+    restitution : float
+        Target coefficient of restitution e, (0, 1].
+    mapping : str
+        ``"paper"`` (eq. 18) or ``"hertz"`` (exact restitution with Hertz springs).
+
+    Returns
+    -------
+    float
+        h, -.
+    """
+    if mapping == "paper":
+        return damping_ratio_linear(restitution)
+    if mapping == "hertz":
+        return damping_ratio_hertz(restitution)
+    raise ValueError(f"damping_mapping {mapping!r} not in {DAMPING_MAPPINGS}")
+
+
+def hertz_modulus(e1, nu1, e2=math.inf, nu2=0.0):
+    """Hertz effective modulus of two bodies, Pa: 1/E* = (1 - nu1^2)/E1 + (1 - nu2^2)/E2.
+
+    Parameters
+    ----------
+    e1, nu1 : float
+        Young's modulus (Pa) and Poisson ratio of the first body.
+    e2, nu2 : float
+        The same for the second body; ``e2 = inf`` is a rigid body (default).
+
+    Returns
+    -------
+    float
+        E*, Pa.
+    """
+    compliance = (1.0 - nu1**2) / e1
+    if not math.isinf(e2):
+        compliance += (1.0 - nu2**2) / e2
+    return 1.0 / compliance
+
+
 @dataclass(frozen=True)
 class ContactMaterial:
     """One material for all bodies and walls.
@@ -166,9 +214,7 @@ class ContactMaterial:
     @property
     def damping_ratio(self):
         """The dashpot coefficient h used in eq. 16 for the chosen mapping."""
-        if self.damping_mapping == "paper":
-            return damping_ratio_linear(self.restitution)
-        return damping_ratio_hertz(self.restitution)
+        return damping_ratio_for(self.restitution, self.damping_mapping)
 
     def law_parameters(self):
         """Flat float64 array handed to the contact kernels (see ``dem.contact``)."""
@@ -198,19 +244,26 @@ def hertz_contact_duration(reduced_mass, reduced_radius, effective_modulus, impa
 
 @dataclass(frozen=True)
 class TimeStepLimit:
-    """The safe DEM time step and the two criteria it comes from (all in s)."""
+    """The safe DEM time step and the two criteria it comes from (all in s).
+
+    ``hertz_duration`` is the shorter of the sphere-sphere contact and the stiffest
+    sphere-wall contact; ``hertz_wall`` names that wall when its contact is the shorter
+    ("" when the sphere-sphere contact is).
+    """
 
     dt_safe: float
     rayleigh_time: float
     rayleigh_limit: float
     hertz_duration: float
     hertz_limit: float
+    hertz_wall: str = ""
 
     def describe(self):
         """One line with the numbers, for errors and logs."""
+        which = f" (sphere-wall {self.hertz_wall!r})" if self.hertz_wall else ""
         return (
             f"safe dt = {self.dt_safe:.4g} s (Rayleigh time {self.rayleigh_time:.4g} s -> "
-            f"{self.rayleigh_limit:.4g} s; Hertz contact {self.hertz_duration:.4g} s -> "
+            f"{self.rayleigh_limit:.4g} s; Hertz contact{which} {self.hertz_duration:.4g} s -> "
             f"{self.hertz_limit:.4g} s)"
         )
 
@@ -222,8 +275,16 @@ def safe_time_step(
     impact_velocity,
     rayleigh_fraction=0.2,
     steps_per_contact=20,
+    wall_moduli=None,
 ):
     """Safe time step from the Rayleigh time and the Hertz contact duration.
+
+    The Hertz duration is that of the shorter of two contacts: two of the smallest bodies
+    (m* = m / 2, R* = r / 2, the particles' E*), and one of them against the stiffest wall
+    (m* = m, R* = r, that wall's E*). With walls of the particles' own material the first is
+    the shorter (by 2^(1/5)); a rigid wall doubles E* and shortens its contact below the
+    pair's by a factor 2^(-1/5) = 0.87. The Rayleigh time is the particles' (a wall is not
+    integrated, so its own wave speed sets no limit).
 
     Parameters
     ----------
@@ -238,6 +299,9 @@ def safe_time_step(
         Allowed fraction of the Rayleigh time.
     steps_per_contact : int
         Minimum number of steps that resolve one Hertz contact.
+    wall_moduli : mapping of str to float, optional
+        Effective modulus E* (Pa) of the sphere-wall contact of each wall, by wall name
+        (:meth:`dem.walls.Wall.contact_law`, entry 0); none: no walls.
 
     Returns
     -------
@@ -249,6 +313,12 @@ def safe_time_step(
     t_h = hertz_contact_duration(
         0.5 * min_body_mass, 0.5 * min_sphere_radius, material.effective_modulus, impact_velocity
     )
+    limiting_wall = ""
+    if wall_moduli:
+        name, e_wall = max(wall_moduli.items(), key=lambda item: item[1])
+        t_wall = hertz_contact_duration(min_body_mass, min_sphere_radius, e_wall, impact_velocity)
+        if t_wall < t_h:
+            t_h, limiting_wall = t_wall, name
     lim_r = rayleigh_fraction * t_r
     lim_h = t_h / steps_per_contact
-    return TimeStepLimit(min(lim_r, lim_h), t_r, lim_r, t_h, lim_h)
+    return TimeStepLimit(min(lim_r, lim_h), t_r, lim_r, t_h, lim_h, limiting_wall)

@@ -35,7 +35,7 @@ import numpy as np
 from dem.contact import pair_chunks, pair_elastic_energy, pair_forces
 from dem.integrator import drift, gather_and_kick, kick, place_spheres
 from dem.neighbours import VerletList
-from dem.walls import wall_candidates, wall_elastic_energy, wall_forces, wall_table
+from dem.walls import wall_candidates, wall_elastic_energy, wall_forces, wall_laws, wall_table
 
 
 class ParticleFault(RuntimeError):
@@ -100,6 +100,8 @@ class Simulation:
         self.upper = np.asarray(domain_upper, dtype=np.float64)
         self.walls = list(walls)
         self.wall_table = wall_table(self.walls)
+        #: contact law of each wall against the particles, (W, 6) (dem.walls.wall_laws)
+        self.wall_law = wall_laws(self.walls, material)
         self.gravity = np.asarray(gravity, dtype=np.float64)
         self.period_y = float(self.upper[1] - self.lower[1]) if periodic_y else 0.0
         self.law = material.law_parameters()
@@ -288,6 +290,7 @@ class Simulation:
         if self.walls:
             wall_forces(
                 self.wall_table,
+                self.wall_law,
                 self.wall_hist,
                 self.wall_spheres,
                 self.wall_near,
@@ -524,7 +527,9 @@ class Simulation:
             nl.row_start, nl.neighbours, self.sph_pos, s.radius, e_star, self.period_y
         )
         if self.walls:
-            total += wall_elastic_energy(self.wall_table, self.sph_pos, s.radius, e_star)
+            total += wall_elastic_energy(
+                self.wall_table, self.sph_pos, s.radius, np.ascontiguousarray(self.wall_law[:, 0])
+            )
         return float(total)
 
     def potential_energy(self):

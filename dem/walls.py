@@ -14,6 +14,19 @@ A sphere touches a plane when its signed distance is below its radius, and a rec
 the distance to the closest point of the rectangle is below its radius (faces, edges and
 corners alike). The wall is fixed and infinitely massive: the reduced mass is the body's
 mass and the reduced radius the sphere's radius.
+
+Wall material. The law of each sphere-wall contact is one row of ``wall_law`` (W, 6), laid
+out as :meth:`dem.material.ContactMaterial.law_parameters` (:func:`wall_laws`). By default a
+wall is a half-space of the particles' own material: E* = E / (2 (1 - nu^2)) and the
+particles' dashpot, exactly the particle law (bit for bit the behaviour before walls had a
+material). A wall may instead be rigid (E* = E / (1 - nu^2)) or have its own Young's modulus
+and Poisson ratio (1/E* = (1 - nu^2)/E + (1 - nu_w^2)/E_w, either one defaulting to the
+particles'). Mixing rule for the pair's other coefficients: the wall's value where it has
+one, else the particles': the Coulomb coefficient is the wall's ``friction`` (whose scene
+default is ``material.wall_friction``), the restitution the wall's ``restitution`` (mapped to
+the dashpot with the particles' damping mapping; the wall being infinitely massive, m* is
+the body's mass). The tangential-to-normal stiffness ratio s0 (eq. 15) and the rolling
+coefficient stay the particles'.
 """
 
 import math
@@ -24,6 +37,7 @@ from numba import prange
 
 from dem.contact import contact_force, sliding_contact
 from dem.jit import kernel, parallel_kernel
+from dem.material import damping_ratio_for, hertz_modulus
 
 PLANE = 0
 RECTANGLE = 1
@@ -48,6 +62,14 @@ class Wall:
         Coulomb coefficient against particles.
     remove_at : float
         Time at which the wall disappears (s); ``inf`` for a permanent wall.
+    youngs_modulus : float or None
+        Young's modulus of the wall, Pa (> 0); None: the particles'.
+    poisson_ratio : float or None
+        Poisson ratio of the wall, [0, 0.5); None: the particles'.
+    restitution : float or None
+        Coefficient of restitution of a sphere-wall impact, (0, 1]; None: the particles'.
+    rigid : bool
+        A rigid wall (no elastic constants may be given then).
     """
 
     name: str
@@ -58,6 +80,62 @@ class Wall:
     edge_v: tuple = (0.0, 0.0, 0.0)
     friction: float = 0.5
     remove_at: float = math.inf
+    youngs_modulus: float | None = None
+    poisson_ratio: float | None = None
+    restitution: float | None = None
+    rigid: bool = False
+
+    def __post_init__(self):
+        if self.rigid and (self.youngs_modulus is not None or self.poisson_ratio is not None):
+            raise ValueError(
+                f"wall {self.name!r}: a rigid wall takes no youngs_modulus or poisson_ratio"
+            )
+        if self.youngs_modulus is not None and not self.youngs_modulus > 0.0:
+            raise ValueError(f"wall {self.name!r}: youngs_modulus must be > 0")
+        if self.poisson_ratio is not None and not 0.0 <= self.poisson_ratio < 0.5:
+            raise ValueError(f"wall {self.name!r}: poisson_ratio must be in [0, 0.5)")
+        if self.restitution is not None and not 0.0 < self.restitution <= 1.0:
+            raise ValueError(f"wall {self.name!r}: restitution must be in (0, 1]")
+
+    @property
+    def has_own_material(self):
+        """True when the wall is rigid or has its own elastic constants or restitution."""
+        own = (self.youngs_modulus, self.poisson_ratio, self.restitution)
+        return self.rigid or any(v is not None for v in own)
+
+    def effective_modulus(self, material):
+        """E* of a sphere of ``material`` against this wall, Pa (module docstring).
+
+        Parameters
+        ----------
+        material : dem.material.ContactMaterial
+
+        Returns
+        -------
+        float
+        """
+        e, nu = material.youngs_modulus, material.poisson_ratio
+        if self.rigid:
+            return hertz_modulus(e, nu)
+        if self.youngs_modulus is None and self.poisson_ratio is None:
+            return material.effective_modulus  # same material: exactly the particle law's E*
+        e_w = e if self.youngs_modulus is None else self.youngs_modulus
+        nu_w = nu if self.poisson_ratio is None else self.poisson_ratio
+        return hertz_modulus(e, nu, e_w, nu_w)
+
+    def contact_law(self, material):
+        """Law parameters of a sphere of ``material`` against this wall, shape (6,).
+
+        The layout of :meth:`dem.material.ContactMaterial.law_parameters`, with this wall's
+        E* (entry 0) and dashpot coefficient (entry 2, from its restitution); entries 3 and 4
+        (the particle and wall friction) are the material's: the wall kernels take the
+        Coulomb coefficient from the wall table.
+        """
+        law = material.law_parameters()
+        law[0] = self.effective_modulus(material)
+        if self.restitution is not None:
+            law[2] = damping_ratio_for(self.restitution, material.damping_mapping)
+        return law
 
     def row(self):
         """This wall as a row of the wall table, shape (13,)."""
@@ -84,6 +162,23 @@ def wall_table(walls):
     if not walls:
         return np.zeros((0, 13))
     return np.array([w.row() for w in walls], dtype=np.float64)
+
+
+def wall_laws(walls, material):
+    """The contact law of each wall against the particles, shape (W, 6) (:meth:`Wall.contact_law`).
+
+    Parameters
+    ----------
+    walls : sequence of Wall
+    material : dem.material.ContactMaterial
+
+    Returns
+    -------
+    ndarray, shape (W, 6), float64
+    """
+    if not walls:
+        return np.zeros((0, 6))
+    return np.array([w.contact_law(material) for w in walls], dtype=np.float64)
 
 
 @kernel
@@ -147,6 +242,7 @@ def wall_candidates(walls, sph_pos, sph_radius, margin, wall_hist):
 @parallel_kernel
 def wall_forces(
     walls,
+    wall_law,
     wall_hist,
     candidates,
     near,
@@ -161,6 +257,8 @@ def wall_forces(
     ----------
     walls : ndarray, shape (W, 13)
         Wall table.
+    wall_law : ndarray, shape (W, 6)
+        Contact law of each wall (:func:`wall_laws`).
     wall_hist : ndarray, shape (S, W, 3) or (S, W, 6)
         Tangential (and rolling) spring history of each sphere-wall pair.
     candidates : ndarray, shape (K,), int64
@@ -170,6 +268,7 @@ def wall_forces(
     sph_state : ndarray, shape (S, 12)
         Packed sphere data (see :func:`dem.contact.pair_forces`).
     law : ndarray, shape (6,)
+        Particle law (only its rolling coefficient is read here).
     dt : float
     loads : ndarray, shape (S, 6)
         Accumulators: force (N) and torque about the sphere centre (N m); one sphere per
@@ -256,7 +355,7 @@ def wall_forces(
                     m,
                     1.4 * m * r * r,
                     walls[w, 10],
-                    law,
+                    wall_law[w],
                     dt,
                     wall_hist[s],
                     w,
@@ -273,7 +372,7 @@ def wall_forces(
                     r,
                     m,
                     walls[w, 10],
-                    law,
+                    wall_law[w],
                     dt,
                     wall_hist[s, w, 0],
                     wall_hist[s, w, 1],
@@ -315,6 +414,17 @@ def wall_elastic_energy(walls, sph_pos, sph_radius, e_star):
     """Hertz elastic energy stored in all active sphere-wall contacts, J.
 
     U = 8/15 E* sqrt(R) delta^(5/2) per contact (R = sphere radius).
+
+    Parameters
+    ----------
+    walls : ndarray, shape (W, 13)
+        Wall table.
+    sph_pos : ndarray, shape (S, 3)
+        Sphere centres, m.
+    sph_radius : ndarray, shape (S,)
+        Radii, m.
+    e_star : ndarray, shape (W,)
+        E* of each wall's contacts, Pa (column 0 of :func:`wall_laws`).
     """
     total = 0.0
     for s in range(sph_radius.shape[0]):
@@ -324,5 +434,5 @@ def wall_elastic_energy(walls, sph_pos, sph_radius, e_star):
                 continue
             delta = r - wall_gap(walls[w], sph_pos[s, 0], sph_pos[s, 1], sph_pos[s, 2])
             if delta > 0.0:
-                total += 8.0 / 15.0 * e_star * math.sqrt(r) * delta**2.5
+                total += 8.0 / 15.0 * e_star[w] * math.sqrt(r) * delta**2.5
     return total

@@ -34,6 +34,7 @@ def contact_loads(
     n_nbr,
     hist,
     walls,
+    wall_law,
     wall_hist,
     law,
     dt,
@@ -59,6 +60,8 @@ def contact_loads(
         Contact history of each row slot (H = 3, or 6 with rolling resistance), updated.
     walls : device array, shape (W, 13)
         Wall table (:mod:`dem.walls`), planes only.
+    wall_law : device array, shape (W, 6)
+        Contact law of each wall (:func:`dem.walls.wall_laws`).
     wall_hist : device array, shape (W, H, S)
         Sphere-wall history, updated.
     law : device array, shape (6,)
@@ -186,11 +189,11 @@ def contact_loads(
         if rolling:
             fx, fy, fz, mx, my, mz = law_full(
                 delta, -nx, -ny, -nz, -cvx, -cvy, -cvz, wix, wiy, wiz,
-                ri, mi, 1.4 * mi * ri * ri, walls[w, 10], law, dt, whist, w,
+                ri, mi, 1.4 * mi * ri * ri, walls[w, 10], wall_law[w], dt, whist, w,
             )  # fmt: skip
         else:
             fx, fy, fz, sx, sy, sz = law_sliding(
-                delta, -nx, -ny, -nz, -cvx, -cvy, -cvz, ri, mi, walls[w, 10], law, dt,
+                delta, -nx, -ny, -nz, -cvx, -cvy, -cvz, ri, mi, walls[w, 10], wall_law[w], dt,
                 whist[w, 0], whist[w, 1], whist[w, 2],
             )  # fmt: skip
             whist[w, 0] = sx

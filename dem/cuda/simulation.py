@@ -17,7 +17,7 @@ step k + 1 (after its drift), or at the end of :meth:`CudaSimulation.step`.
 
 Limits: plain spheres only (one sphere per body at its centre; clumps run on the CPU
 ``Simulation``), plane walls only (rectangles and the gate plate are not supported; a plane
-with a removal time is).
+with a removal time is, and so is a wall material: :func:`dem.walls.wall_laws`).
 """
 
 import math
@@ -38,7 +38,7 @@ from dem.cuda.target import DEFAULT_BLOCK, blocks, permute_last_axis, permute_ro
 from dem.neighbours import VerletList
 from dem.quaternion import rotate_vectors
 from dem.simulation import ParticleFault
-from dem.walls import wall_table
+from dem.walls import wall_laws, wall_table
 
 
 def _check_plain_spheres(bodies, spheres, walls):
@@ -73,7 +73,7 @@ class CudaSimulation:
     domain_lower, domain_upper : array_like, shape (3,)
         Box of the cell grid and the periodic y bounds, m.
     walls : sequence of dem.walls.Wall
-        Planes only.
+        Planes only (with their materials, as on the CPU path).
     gravity : array_like, shape (3,)
         m/s^2.
     periodic_y : bool
@@ -138,6 +138,7 @@ class CudaSimulation:
         self._wall_table = wall_table(walls)
         self._wall_active = np.ones(len(walls), dtype=bool)
         self.walls_dev = cuda.to_device(self._wall_table)
+        self.wall_law = cuda.to_device(wall_laws(walls, material))
         self.law = cuda.to_device(material.law_parameters())
         self.gravity = cuda.to_device(np.asarray(gravity, dtype=np.float64))
 
@@ -203,9 +204,9 @@ class CudaSimulation:
     # ----------------------------------------------------------------- internals
     def _forces(self, half_dt):
         contact_loads[self._cfg](
-            self.state, self.nbr, self.n_nbr, self.hist, self.walls_dev, self.wall_hist,
-            self.law, self.dt, self.period_y, half_dt, self.body, self.props, self.ext,
-            self.gravity, self.loads, self.max_speed**2, self.flags,
+            self.state, self.nbr, self.n_nbr, self.hist, self.walls_dev, self.wall_law,
+            self.wall_hist, self.law, self.dt, self.period_y, half_dt, self.body, self.props,
+            self.ext, self.gravity, self.loads, self.max_speed**2, self.flags,
         )  # fmt: skip
 
     def _update_walls(self):

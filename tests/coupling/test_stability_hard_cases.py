@@ -20,8 +20,11 @@ from coupling.config import scene_from_dict
 from coupling.coupling_checks import CouplingWarning, response_time, terminal_velocity
 
 
-def box_scene(name, upper, bodies, *, material, fluid, coupled, end, output, periodic_y=False):
-    """A closed coupled box with a floor; ``bodies`` as the scene's explicit list."""
+def box_scene(
+    name, upper, bodies, *, material, fluid, coupled, end, output, periodic_y=False, x1=None
+):
+    """A closed coupled box with a floor; ``bodies`` as the scene's explicit list; the wall
+    ``x1`` at ``upper`` (or at x = ``x1``, m, inside the box)."""
     data = {
         "name": name,
         "fluid": "coupled",
@@ -31,7 +34,12 @@ def box_scene(name, upper, bodies, *, material, fluid, coupled, end, output, per
         "walls": [
             {"name": "floor", "kind": "plane", "point": [0, 0, 0], "normal": [0, 0, 1]},
             {"name": "x0", "kind": "plane", "point": [0, 0, 0], "normal": [1, 0, 0]},
-            {"name": "x1", "kind": "plane", "point": list(upper), "normal": [-1, 0, 0]},
+            {
+                "name": "x1",
+                "kind": "plane",
+                "point": list(upper) if x1 is None else [x1, 0, 0],
+                "normal": [-1, 0, 0],
+            },
         ],
         "particles": {"source": "explicit", "bodies": bodies},
         "time": {"end": end, "output_interval": output, "impact_velocity": 0.5},
@@ -126,7 +134,7 @@ def test_light_particle_with_long_coupling_interval(tmp_path, solver_built):
 
 @pytest.mark.openfoam
 def test_compacted_bed_in_cells_smaller_than_the_particles(tmp_path, solver_built):
-    """A bed at eps = 0.36 (bcc lattice, 4 mm spheres) on 2 mm cells, in still water.
+    """A bed at eps = 0.36 (bcc lattice, 4 mm spheres) on 2.02 mm cells, in still water.
 
     Hard because the unresolved map then puts up to a whole sphere's volume into a cell
     smaller than it: cells reach alphaSolid > 1 - eps_min and the floor must move the excess
@@ -137,11 +145,12 @@ def test_compacted_bed_in_cells_smaller_than_the_particles(tmp_path, solver_buil
     from coupling.coupled_driver import CoupledRun
     from dem.output import read_particle_file
 
-    d, cell = 4e-3, 2e-3
+    d = 4e-3
     r = 0.5 * d
     a = 2.0 * d / math.sqrt(3.0) * 1.02  # bcc cube edge (touching at 1.0), opened by 2 %
     n, layers = 3, 4
     width_x, width_y = (n - 0.5) * a + d, n * a  # walls in x, periodic in y
+    cell = width_y / 7  # 2.02 mm; the box is a whole number of these cells on every axis
     bodies = []
     for k in range(layers):
         for j in range(n):
@@ -154,7 +163,7 @@ def test_compacted_bed_in_cells_smaller_than_the_particles(tmp_path, solver_buil
     assert eps_bulk == pytest.approx(0.359, abs=0.001)
     scene = box_scene(
         "compacted_bed",
-        (width_x, width_y, top + 3 * d),
+        tuple(math.ceil(e / cell - 1e-6) * cell for e in (width_x, width_y, top + 3 * d)),
         bodies,
         material={"density": 2650.0, "youngs_modulus": 5e7, "restitution": 0.3},
         fluid={"density": 1000.0, "viscosity": 1e-3, "drag_law": "gidaspow"},
@@ -168,6 +177,7 @@ def test_compacted_bed_in_cells_smaller_than_the_particles(tmp_path, solver_buil
         end=0.05,
         output=0.01,
         periodic_y=True,
+        x1=width_x,  # at the lattice's side; the box (and mesh) is up to a cell wider
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CouplingWarning)  # size ratio 0.5: warned, by design

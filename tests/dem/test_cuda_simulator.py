@@ -5,8 +5,12 @@ a subprocess: this file run as a script builds one small bed of 24 polydisperse 
 thrown at a floor and two side walls (periodic in y, spinning, colliding with each other),
 advances it with :class:`dem.simulation.Simulation` and :class:`dem.cuda.CudaSimulation`
 from the same initial state, and prints both end states and the counters as JSON. It does
-so twice: with the sliding law only (rolling resistance off), and with rolling resistance
-and fluid loads (an explicit force and torque and an implicit drag toward a fluid velocity).
+so twice: with the sliding law only (rolling resistance off), and with rolling resistance,
+fluid loads (an explicit force and torque and an implicit drag toward a fluid velocity) and
+walls of their own materials (a rigid floor of restitution 0.3, a side wall four times
+stiffer than the spheres).
+Run with the argument ``verlet`` it instead compares the device neighbour list with brute
+force on small grids (1 to 4 cells along each axis, walled and periodic in y).
 
 Why not bitwise equal: the CPU path evaluates each pair once (half list) and adds the
 partner's share into its row, the device path evaluates it from both sides and sums each
@@ -31,8 +35,9 @@ ROOT = Path(__file__).resolve().parents[2]
 TOL = 1e-9  # relative to the diameter, the largest speed, the largest spin
 
 
-def _bed(rolling_friction, friction=0.5):
-    """The small test bed: bodies, spheres, material, domain and walls."""
+def _bed(rolling_friction, friction=0.5, wall_materials=False):
+    """The small test bed: bodies, spheres, material, domain and walls (with
+    ``wall_materials``, a rigid floor and a stiffer side wall x1)."""
     from dem.material import ContactMaterial
     from dem.state import build_bodies, sphere_template
     from dem.walls import Wall
@@ -56,10 +61,12 @@ def _bed(rolling_friction, friction=0.5):
     )
     lower = np.zeros(3)
     upper = np.array([nx * a + 0.5e-3, ny * a, 10e-3])
+    floor = {"rigid": True, "restitution": 0.3} if wall_materials else {}
+    side = {"youngs_modulus": 2e7, "poisson_ratio": 0.25} if wall_materials else {}
     walls = [
-        Wall("floor", "plane", (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+        Wall("floor", "plane", (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), **floor),
         Wall("x0", "plane", (0.0, 0.0, 0.0), (1.0, 0.0, 0.0)),
-        Wall("x1", "plane", (upper[0], 0.0, 0.0), (-1.0, 0.0, 0.0)),
+        Wall("x1", "plane", (upper[0], 0.0, 0.0), (-1.0, 0.0, 0.0), **side),
     ]
     bodies, spheres = build_bodies(
         pos, diam, np.zeros(n, int), [sphere_template()], mat.density, vel, spin
@@ -79,16 +86,17 @@ def _fluid_loads(n):
     }
 
 
-def _case(rolling_friction, n_steps, fluid=False):
+def _case(rolling_friction, n_steps, fluid=False, wall_materials=False):
     """Run one bed on both paths; return the end states and counters (JSON-ready).
 
-    With ``fluid`` both get the same fluid loads (force, torque, implicit drag)."""
+    With ``fluid`` both get the same fluid loads (force, torque, implicit drag); with
+    ``wall_materials`` the walls have their own materials (:func:`_bed`)."""
     from dem.cuda import CudaSimulation
     from dem.simulation import Simulation
 
     dt = 1e-5
     out = {}
-    b, s, mat, lo, hi, kw = _bed(rolling_friction)
+    b, s, mat, lo, hi, kw = _bed(rolling_friction, wall_materials=wall_materials)
     out["start"] = {"position": b.position.tolist()}
     out["diameter"] = float(b.diameter.max())
     cpu = Simulation(b, s, mat, dt, lo, hi, **kw)
@@ -96,7 +104,7 @@ def _case(rolling_friction, n_steps, fluid=False):
     if fluid:
         cpu.set_fluid_loads(**_fluid_loads(b.n))
     cpu.step(n_steps)
-    b, s, mat, lo, hi, kw = _bed(rolling_friction)
+    b, s, mat, lo, hi, kw = _bed(rolling_friction, wall_materials=wall_materials)
     t0 = time.perf_counter()
     gpu = CudaSimulation(b, s, mat, dt, lo, hi, block=24, **kw)
     if fluid:
@@ -114,7 +122,7 @@ def _case(rolling_friction, n_steps, fluid=False):
     out["pairs_listed"] = [cpu.neighbours.n_pairs, gpu.n_pairs]
     out["max_contacts"] = max(contacts)
     # the same bed with 1 % more friction, to show what the tolerance can tell apart
-    b, s, mat, lo, hi, kw = _bed(rolling_friction, friction=0.505)
+    b, s, mat, lo, hi, kw = _bed(rolling_friction, 0.505, wall_materials)
     other = Simulation(b, s, mat, dt, lo, hi, **kw)
     if fluid:
         other.set_fluid_loads(**_fluid_loads(b.n))
@@ -155,15 +163,102 @@ def _scan_mismatches(repeats=8):
     return bad
 
 
-def main():
-    """Run both cases on the simulator and print them as one JSON line."""
+def _load_cases():
+    """The shared cloud helpers (``neighbour_cases.py``), loaded from their path (the suite
+    imports in importlib mode, so the test folder is not on ``sys.path``)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "dem_neighbour_cases", Path(__file__).with_name("neighbour_cases.py")
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _device_pairs(cloud, n_cells, block=32):
+    """The device neighbour list of a cloud (:mod:`dem.cuda.cells`) as a set of ordered pairs.
+
+    The cell list and the list are built by the kernels of :class:`dem.cuda.CudaSimulation`
+    on the grid the CPU path chooses (forced where :func:`neighbour_cases.grid_for` says so);
+    the rows are as wide as the cloud, so none overflows."""
+    from numba import cuda
+
+    from dem.cuda.cells import CellGrid, find_neighbours
+    from dem.cuda.target import blocks
+    from dem.neighbours import VerletList
+
+    cases = _load_cases()
+    pos, radius = cloud["pos"], cloud["radius"]
+    lower, upper, period = cloud["lower"], cloud["upper"], cloud["period"]
+    n = pos.shape[0]
+    nl = VerletList(lower, upper, 2 * radius.max(), cases.SKIN, period, 3)
+    cases.grid_for(nl, n_cells, lower, upper)
+    state = np.zeros((n, 12))
+    state[:, 0:3] = pos
+    state[:, 3] = radius
+    state = cuda.to_device(state)
+    grid = CellGrid(nl.lower, nl.inv_cell, nl.n_cells, period, n, block)
+    grid.bin(state)
+    width, h = n, 3
+    nbr = cuda.device_array((width, n), dtype=np.int32)
+    key = cuda.device_array((width, n), dtype=np.int64)
+    hist = cuda.device_array((width, h, n))
+    n_nbr = cuda.device_array(n, dtype=np.int32)
+    flags = cuda.to_device(np.zeros(4, dtype=np.int64))
+    old_n = cuda.to_device(np.zeros(n, dtype=np.int32))
+    old_key = cuda.to_device(np.full((1, n), -1, dtype=np.int64))
+    old_hist = cuda.to_device(np.zeros((1, h, n)))
+    uid = cuda.to_device(np.arange(n, dtype=np.int64))
+    find_neighbours[blocks(n, block)](
+        state, grid.lower, grid.inv_cell, grid.n_cells, grid.period_y, cases.SKIN,
+        grid.cell_start, grid.items, uid, old_n, old_key, old_hist, nbr, key, n_nbr, hist,
+        flags,
+    )  # fmt: skip
+    rows = n_nbr.copy_to_host()
+    table = nbr.copy_to_host()
+    pairs = set()
+    for i in range(n):
+        row = table[: rows[i], i]
+        assert np.all(np.diff(row) > 0), "device row not ascending"
+        pairs.update((i, int(j)) for j in row)
+    return pairs
+
+
+def _verlet_mismatches():
+    """Device neighbour lists of seeded dense clouds of plain spheres (the device path runs
+    no clumps) against brute force, on 13 grids with 1 to 4 cells along every axis, walled
+    and periodic in y: the grids where they differ, with the missed and extra pairs."""
+    cases = _load_cases()
+    bad, n_pairs = [], 0
+    for periodic in (False, True):
+        for k, n_cells in enumerate(cases.each_axis_count()):
+            cloud = cases.dense_cloud(300 + k, n_cells, periodic, n_bodies=60, max_members=1)
+            half = cases.brute_pairs(
+                cloud["pos"], cloud["radius"], cloud["body"], cases.SKIN, cloud["period"]
+            )
+            expected = half | {(j, i) for i, j in half}  # the device list is a full list
+            listed = _device_pairs(cloud, n_cells)
+            n_pairs += len(half)
+            if listed != expected:
+                missed, extra = len(expected - listed), len(listed - expected)
+                bad.append([periodic, list(n_cells), missed, extra])
+    return {"mismatches": bad, "pairs": n_pairs}
+
+
+def main(args=()):
+    """Run both cases on the simulator and print them as one JSON line; with the argument
+    ``verlet``, only the neighbour lists on small grids (:func:`_verlet_mismatches`)."""
     sys.setswitchinterval(5e-5)  # the simulator runs one Python thread per CUDA thread
     from dem.cuda import on_simulator
 
     assert on_simulator(), "set NUMBA_ENABLE_CUDASIM=1"
+    if "verlet" in args:
+        print(json.dumps(_verlet_mismatches()))
+        return
     out = {"scan_mismatches": _scan_mismatches()}
     out["sliding"] = _case(0.0, 300)
-    out["rolling"] = _case(0.2, 200, fluid=True)
+    out["rolling"] = _case(0.2, 200, fluid=True, wall_materials=True)
     print(json.dumps(out))
 
 
@@ -232,6 +327,24 @@ def test_case_exercises_contacts_rebuilds_and_sorts(runs, case):
     assert r["max_contacts"] >= 10
 
 
+def test_device_verlet_list_equals_brute_force_on_every_small_grid():
+    """The device list on grids of 1 to 4 cells along each axis, walled and periodic in y,
+    equals brute force (the old scan missed pairs with 2 walled cells along y)."""
+    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1")
+    proc = subprocess.run(
+        [sys.executable, str(Path(__file__).resolve()), "verlet"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["mismatches"] == [], "[periodic, cells, missed, extra] of the grids that differ"
+    assert out["pairs"] > 1500  # enough pairs were compared
+
+
 def test_bench_script_says_no_gpu_without_device():
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_ENABLE_CUDASIM"}
     proc = subprocess.run(
@@ -273,4 +386,4 @@ def test_bench_script_runs_on_simulator():
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

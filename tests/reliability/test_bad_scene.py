@@ -128,7 +128,7 @@ def test_generated_only_key_in_explicit_particles(tmp_path):
         ("domain.periodic_y", 1, ["domain.periodic_y", "1", "true or false"]),
         ("gravity", [0, -9.81], ["gravity", "[0, -9.81]", "list of 3 finite numbers"]),
         ("domain.lower", [0, 0, True], ["domain.lower", "True", "list of 3"]),
-        ("time.end", float("inf"), ["time.end", "inf", "finite number", "> 0"]),
+        ("time.end", float("inf"), ["time.end", "inf", "finite number", "in (0, 1e+06]"]),
         ("time.dt", "fast", ["time.dt", "'fast'", '"auto" or a number > 0']),
         ("description", 5, ["description", "5", "must be a string"]),
         ("material", 3, ["material", "3", "must be a table"]),
@@ -151,8 +151,8 @@ def test_bad_scene_name(tmp_path):
 @pytest.mark.parametrize(
     ("path", "value", "allowed"),
     [
-        ("material.density", 0, "in (0, 20000]"),
-        ("material.density", 25000.0, "in (0, 20000]"),
+        ("material.density", 0, "in [10, 20000]"),
+        ("material.density", 25000.0, "in [10, 20000]"),
         ("material.youngs_modulus", 1e3, "in [10000, 1e+12]"),
         ("material.poisson_ratio", 0.5, "in (0, 0.5)"),
         ("material.poisson_ratio", 0.0, "in (0, 0.5)"),
@@ -162,20 +162,20 @@ def test_bad_scene_name(tmp_path):
         ("material.rolling_friction", 1.5, "in [0, 1]"),
         ("particles.spheres_per_clump", 65, "in [1, 64]"),
         ("particles.packing.solid_fraction_guess", 0.8, "in [0.3, 0.74]"),
-        ("particles.packing.settle_kinetic_energy", 0.0, "> 0"),
-        ("particles.packing.n_sets", -1, ">= 0"),
-        ("time.end", -1.0, "> 0"),
+        ("particles.packing.settle_kinetic_energy", 0.0, "in [1e-12, 1000]"),
+        ("particles.packing.n_sets", -1, "in [0, 1e+06]"),
+        ("time.end", -1.0, "in (0, 1e+06]"),
         ("time.output_interval", 2.0, "in (0, 1]"),
         ("time.rayleigh_fraction", 0.6, "in [0.01, 0.5]"),
-        ("time.steps_per_contact", 4, ">= 5"),
-        ("time.impact_velocity", -1.0, ">= 0"),
-        ("time.dt", 0.0, "> 0"),
+        ("time.steps_per_contact", 4, "in [5, 10000]"),
+        ("time.impact_velocity", -1.0, "in [0, 1000]"),
+        ("time.dt", 0.0, "in [1e-12, 1]"),
         ("neighbours.skin", 0.001, "in [0.01, 1]"),
         ("neighbours.sort_every", 0, ">= 1"),
-        ("fluid_properties.viscosity", 0.0, "> 0"),
+        ("fluid_properties.viscosity", 0.0, "in [1e-06, 1000]"),
         ("fluid_properties.added_mass", 1.5, "in [0, 1]"),
-        ("run.max_speed", 0.0, "> 0"),
-        ("run.checkpoint_interval", -1.0, ">= 0"),
+        ("run.max_speed", 0.0, "in [0.001, 10000]"),
+        ("run.checkpoint_interval", -1.0, "in [0, 1e+06]"),
     ],
 )
 def test_out_of_range(tmp_path, path, value, allowed):
@@ -187,8 +187,8 @@ def test_out_of_range(tmp_path, path, value, allowed):
     ("path", "value", "allowed"),
     [
         ("coupled.eps_min", 0.95, "in [0.05, 0.9]"),
-        ("coupled.fluid_steps_per_macro", 0, ">= 1"),
-        ("coupled.n_procs", 0, ">= 1"),
+        ("coupled.fluid_steps_per_macro", 0, "in [1, 10000]"),
+        ("coupled.n_procs", 0, "in [1, 4096]"),
         ("coupled.cell_size", 0.6, "in (0, 0.5]"),  # above the smallest domain extent
     ],
 )
@@ -363,7 +363,7 @@ def test_diameters_strictly_increasing(tmp_path):
     msg = _error(tmp_path, {"particles.diameters": [0.05, 0.05]})
     _assert_parts(msg, "particles.diameters = [0.05, 0.05]", "strictly increasing")
     msg = _error(tmp_path, {"particles.diameters": [0.0, 0.05]})
-    _assert_parts(msg, "particles.diameters[0] = 0.0", "> 0")
+    _assert_parts(msg, "particles.diameters[0] = 0.0", "in [1e-06, 10]")
 
 
 def test_water_level_above_domain_top(tmp_path):
@@ -477,7 +477,8 @@ def test_csv_symlink_escaping_the_folder(tmp_path):
         ("0.5,0.25,0.5,0,0,0,0,0,0,0.1,sphere\n\n0.7,abc,0.5,0,0,0,0,0,0,0.1,sphere\n",
          ["line 4", "column y = 'abc'", "is not a number"]),
         ("0.5,0.25,0.5,0,0,0,0,0,0,nan,sphere\n", ["line 2", "column diameter = 'nan'"]),
-        ("0.5,0.25,0.5,0,0,0,0,0,0,-0.1,sphere\n", ["line 2", "diameter = -0.1", "> 0"]),
+        ("0.5,0.25,0.5,0,0,0,0,0,0,-0.1,sphere\n", ["line 2", "diameter = -0.1",
+                                                    "in [1e-06, 10] m"]),
         ("0.5,0.25,0.5,0,0,0,0,0,0,0.1,cube\n", ["line 2", "shape = 'cube'", "'gravel1'"]),
         ("", ["contains no bodies"]),
     ],
@@ -511,7 +512,7 @@ def test_name_with_a_trailing_newline(tmp_path):
 
 def test_integer_beyond_the_double_range(tmp_path):
     msg = _error(tmp_path, {"time.end": 10**400})
-    _assert_parts(msg, "time.end = 1000", "finite number > 0")
+    _assert_parts(msg, "time.end = 1000", "finite number in (0, 1e+06]")
 
 
 def test_empty_body_list(tmp_path):
