@@ -117,4 +117,9 @@ def test_isotropic_rotation_is_the_exact_one_in_both_branches(omega):
     rot = (math.cos(half), *(math.sin(half) * axis))
     expected = np.array(multiply(*q[0], *rot))
     assert (half * half < SMALL_HALF_ANGLE2) == (omega < 1.2e3)
-    np.testing.assert_allclose(q_new[0], expected, rtol=0, atol=4e-16)
+    # round-off of two different operation orders, not of an approximation: the kernel's
+    # rotation vector (L = I w, dt / 2I, sinc: ~5 roundings), the product (4 terms) and the
+    # normalisation (~3), the test's sin/cos and product (~6): |error| <= ~18 u = 2e-15 for
+    # unit quaternions (u = 2^-53). Measured 0 to 2.2e-16, the latter without FMA
+    # (NUMBA_CPU_NAME=generic): the old 4e-16 was 2 ulps from failing on another CPU.
+    np.testing.assert_allclose(q_new[0], expected, rtol=0, atol=2e-15)

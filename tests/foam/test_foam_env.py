@@ -85,6 +85,19 @@ def _processes_mentioning(text: str) -> list[int]:
     return pids
 
 
+def _processes_left(text: str, timeout: float = 30.0) -> list[int]:
+    """The pids of :func:`_processes_mentioning` once none is left or after ``timeout`` s.
+
+    A killed group's members (MPI ranks) leave the process table a moment after the leader
+    was reaped; how long that moment is depends on the machine's load, so the check waits
+    for it instead of sleeping a fixed time.
+    """
+    deadline = time.monotonic() + timeout
+    while (left := _processes_mentioning(text)) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return left
+
+
 # ----------------------------------------------------------------------------- environment
 
 
@@ -210,8 +223,10 @@ def test_timeout_kills_the_app(tmp_path):
     t0 = time.monotonic()
     with pytest.raises(FoamAppError, match="timed out"):
         run_app("icoFoam", case, timeout=1.0)
-    assert time.monotonic() - t0 < 6.0
-    assert _processes_mentioning(str(case)) == []
+    # stopped by the timeout (the case runs for ever): 1 s, 2 s of SIGTERM grace, and room
+    # for a loaded machine's start-up and kill
+    assert time.monotonic() - t0 < 30.0
+    assert _processes_left(str(case)) == []
 
 
 @needs_foam
@@ -260,11 +275,10 @@ def test_long_running_solver_start_poll_stop(tmp_path, n_procs):
     assert "Courant Number" in solver.log_tail(50)
     t0 = time.monotonic()
     code = solver.stop(timeout=5)
-    assert time.monotonic() - t0 < 8
+    assert time.monotonic() - t0 < 5 + 25  # SIGKILL after the 5 s; room for a loaded machine
     assert code is not None and code != 0
     assert not solver.is_alive
-    time.sleep(0.2)
-    assert _processes_mentioning(str(case)) == []
+    assert _processes_left(str(case)) == []
 
 
 @needs_foam
@@ -275,7 +289,7 @@ def test_long_running_solver_context_manager_and_failure(tmp_path):
         pid = solver.pid
         assert solver.is_alive
     assert not solver.is_alive
-    assert _processes_mentioning(str(case)) == []
+    assert _processes_left(str(case)) == []
     assert pid is not None
 
     (case / "0" / "U").unlink()

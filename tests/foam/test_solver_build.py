@@ -70,11 +70,18 @@ def test_solver_built_and_current(dem_solver):
 
 @pytest.mark.openfoam
 def test_second_setup_run_is_fast(dem_solver):
+    """A second set-up redoes no step: every stamp and the solver binary stay untouched (a
+    redone step rewrites its stamp). That is what makes it fast; its wall time is printed,
+    not asserted, as it depends on the machine and its load."""
+    watched = sorted(foam_setup.FOAM_BUILD_DIR.glob("stamp.*")) + [dem_solver]
+    assert len(watched) >= 5  # source, wmakeTools, lnInclude, solver stamps and the binary
+    before = {f: f.stat().st_mtime_ns for f in watched}
     start = time.perf_counter()
     path = foam_setup.setup(quiet=True)
     elapsed = time.perf_counter() - start
+    print(f"\nidempotent set-up: {elapsed:.2f} s")
     assert path == dem_solver
-    assert elapsed < 10.0, f"idempotent set-up took {elapsed:.1f} s"
+    assert {f: f.stat().st_mtime_ns for f in watched} == before
 
 
 @pytest.mark.openfoam

@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import os
+import select
 import shutil
 import time
 from pathlib import Path
@@ -103,7 +104,11 @@ def test_exchange_three_macro_steps_then_stop(tmp_path, dem_solver, dambreak_fac
         deadline = time.monotonic() + 60
         while not first.exists() and solver.poll() is None and time.monotonic() < deadline:
             time.sleep(0.01)
-        time.sleep(0.05)  # the byte follows the header's rename
+        # the byte follows the header's rename: wait for it (a fixed sleep raced on a loaded
+        # machine, and the pipe is non-blocking)
+        poller = select.poll()
+        poller.register(ends.incoming.wake.fd, select.POLLIN)
+        assert poller.poll(60_000), "no wake-up byte within 60 s of the first header"
         assert os.read(ends.incoming.wake.fd, 16) == b"\x01"
         header, got = ends.incoming.read_step(0, timeout=60, peer=solver)
         assert header.time == 0.0
