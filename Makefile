@@ -38,7 +38,7 @@ venv: $(VENV_STAMP)
 
 # OpenFOAM (Debian package), its matching source headers + wmake, and the coupled solver.
 openfoam: venv
-	$(PY) -m coupling.foam_setup
+	$(PY) -m coupling.foam.install
 
 # LIGGGHTS 3.8 (Debian package), the DEM peer of the speed benchmark only.
 liggghts:

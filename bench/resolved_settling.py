@@ -1,11 +1,12 @@
 """Resolved settling sphere at 4, 8 and 12 cells per diameter: error against the reference and cost.
 
 Each resolution runs ``scenes/examples/resolved_settling_sphere.toml`` rescaled by
-:func:`coupling.settling_validation.settling_scene` (cell size d / n, fluid step at particle
+:func:`coupling.physics.settling_validation.settling_scene` (cell size d / n, fluid step at particle
 Courant number 0.35) with the coupled driver (resolved mode, demInterFoam on one rank). The
 terminal velocity is the mean speed over the plateau window
-(:data:`coupling.settling_validation.WINDOW`), against the Schiller-Naumann velocity times the
-square-box wall factor (:func:`coupling.settling_validation.reference`).
+(:data:`coupling.physics.settling_validation.WINDOW`), against the Schiller-Naumann velocity
+times the
+square-box wall factor (:func:`coupling.physics.settling_validation.reference`).
 
 Cost: the wall time of the run, the solver's CPU time (the last ``ExecutionTime`` of
 ``log.demInterFoam``), the CPU time of this process plus its children
@@ -35,8 +36,8 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from coupling.coupled_driver import CoupledRun  # noqa: E402
-from coupling.settling_validation import WINDOW, plateau, reference, settling_scene  # noqa: E402
+from coupling.physics.settling_validation import WINDOW, plateau, reference, settling_scene  # noqa: E402
+from coupling.runs.coupled_driver import CoupledRun  # noqa: E402
 from dem.output import read_particle_file  # noqa: E402
 
 OUT = ROOT / "out" / "bench" / "resolved_settling"
@@ -164,7 +165,7 @@ def to_markdown(rows, ref, shift, box):
 
 def main(argv=None):
     """Run the resolutions and write the report."""
-    from coupling.resolved_forces import SURFACE_SHIFT
+    from coupling.physics.resolved_forces import SURFACE_SHIFT
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cells", type=float, nargs="+", default=[4, 8, 12])

@@ -11,7 +11,7 @@ CPU time of the loop alone (JIT and the first rebuild excluded). N = 1e3 ... 3e5
 Fluid: demInterFoam (mode none; interFoam when the solver is not built) on the paper's
 8 m x 1 m x 3 m channel with 2.5 m of water at cell sizes 0.2 ... 0.05 m (2.7k ... 192k
 cells), CPU time per fluid step from the solver's own log over at least 1e6 cell-steps
-(:func:`coupling.solver_cost.measure_solver_cost`), and per simulated second at the
+(:func:`coupling.foam.solver_cost.measure_solver_cost`), and per simulated second at the
 paper's fluid step of 5e-4 s.
 
 Both fits are least squares of log(cost) against log(size): cost ~ size^k; k close to 1 is
@@ -35,7 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from coupling.solver_cost import COST_DT, measure_solver_cost  # noqa: E402
+from coupling.foam.solver_cost import COST_DT, measure_solver_cost  # noqa: E402
 from dem.material import ContactMaterial, safe_time_step  # noqa: E402
 from dem.simulation import Simulation  # noqa: E402
 from dem.state import build_bodies, sphere_template  # noqa: E402
@@ -147,7 +147,7 @@ def fitted_exponent(size, cost):
 
 def _solver():
     try:
-        from coupling.foam_setup import solver_path
+        from coupling.foam.install import solver_path
 
         return "demInterFoam" if solver_path().is_file() else "interFoam"
     except Exception:  # no build tree: the stock solver

@@ -155,8 +155,8 @@ def _coupled_base(sph, cell_size=0.1):
 
 def _rayleigh_dt(scene, fraction):
     """An explicit DEM step = fraction x the Rayleigh time of the smallest member sphere."""
-    from coupling.config import scene_from_dict
-    from coupling.scene_build import contact_material, shape_set
+    from coupling.scene.build import contact_material, shape_set
+    from coupling.scene.schema import scene_from_dict
     from dem.material import rayleigh_time
 
     sc = scene_from_dict(scene, "bench")
@@ -315,7 +315,7 @@ def calibrated_rolling(rows, template):
 # --------------------------------------------------------------------------- running
 def _scene_key(scene):
     """Hash of a scene dict without its name (equal scenes share one run)."""
-    from coupling.toml_write import dumps_toml
+    from coupling.scene.toml_write import dumps_toml
 
     body = {k: v for k, v in scene.items() if k != "name"}
     return hashlib.sha1(dumps_toml(body).encode()).hexdigest()[:16]
@@ -333,9 +333,9 @@ def run_one(scene_dict):
     Wall and CPU time are those of the run without the packing; CPU is this process's
     ``process_time`` plus the children's (OpenFOAM) user + system time.
     """
-    from coupling.config import load_scene
-    from coupling.dem_driver import DemRun
-    from coupling.toml_write import dumps_toml
+    from coupling.runs.dem_driver import DemRun
+    from coupling.scene.schema import load_scene
+    from coupling.scene.toml_write import dumps_toml
     from postprocess.metrics import analyse_run
 
     OUT.mkdir(parents=True, exist_ok=True)
@@ -355,7 +355,7 @@ def run_one(scene_dict):
     try:
         scene = load_scene(path)
         if scene.fluid == "coupled":
-            from coupling.coupled_driver import CoupledRun
+            from coupling.runs.coupled_driver import CoupledRun
 
             run = CoupledRun(scene, run_dir, overwrite=True, vtk=False)
             dem = run.dem
@@ -922,9 +922,9 @@ def verdicts(rows):
 
 
 def coupling_loss(coupled, fluid_cpu_s):
-    """:func:`coupling.coupled_driver.coupling_loss` of a stored record (None for records of
+    """:func:`coupling.runs.coupled_driver.coupling_loss` of a stored record (None for records of
     older bench versions, which lack the loop time or the mode)."""
-    from coupling.coupled_driver import coupling_loss as loss
+    from coupling.runs.coupled_driver import coupling_loss as loss
 
     t = coupled.get("totals", {})
     if fluid_cpu_s is None or "concurrent" not in coupled or not t.get("loop_s"):

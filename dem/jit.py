@@ -29,7 +29,7 @@ def kernel_sources(root=None):
 
     All of :mod:`dem` (recursively), and each file of the other project packages that
     mentions ``numba`` or ``dem.jit``: those define kernels, and a kernel inlines kernels of
-    other files (the void-fraction kernels inline ``coupling/cell_index.py``).
+    other files (the void-fraction kernels inline ``coupling/physics/cell_index.py``).
 
     Parameters
     ----------

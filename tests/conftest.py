@@ -9,9 +9,9 @@ def solver_built():
 
     ``ensure_solver`` rebuilds the solver when its sources changed since the last build.
     """
-    from coupling.errors import FoamNotInstalledError
-    from coupling.foam_env import foam_environment
-    from coupling.foam_setup import FoamSetupError, ensure_solver
+    from coupling.foam.env import foam_environment
+    from coupling.foam.errors import FoamNotInstalledError
+    from coupling.foam.install import FoamSetupError, ensure_solver
 
     try:
         foam_environment()

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.config import (
+from coupling.scene.schema import (
     RESOLVED_BODIES_NAME,
     RESOLVED_SCENE_NAME,
     ExplicitParticles,
@@ -23,7 +23,7 @@ from coupling.config import (
     shape_names,
     write_resolved_scene,
 )
-from coupling.toml_write import dumps_toml
+from coupling.scene.toml_write import dumps_toml
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "scenes" / "examples"
 EXAMPLE_NAMES = ["minimal_generated", "dam_break_coupled", "explicit_inline", "explicit_csv"]
@@ -195,7 +195,7 @@ def test_ints_are_accepted_where_floats_are_expected(tmp_path):
 
 def test_loading_does_not_import_numba():
     code = (
-        "import sys; from coupling.config import load_scene; "
+        "import sys; from coupling.scene.schema import load_scene; "
         f"load_scene({str(_example('dam_break_coupled'))!r}); "
         "print('numba' in sys.modules)"
     )

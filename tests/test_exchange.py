@@ -1,4 +1,4 @@
-"""Tests of the file-based DEM <-> fluid exchange protocol (coupling.exchange).
+"""Tests of the file-based DEM <-> fluid exchange protocol (coupling.foam.exchange).
 
 Fake peers are small Python subprocesses, so no OpenFOAM is needed.
 """
@@ -17,14 +17,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import coupling.exchange as exchange
-from coupling.errors import (
+import coupling.foam.exchange as exchange
+from coupling.foam.errors import (
     ExchangeFormatError,
     ExchangeOutOfOrder,
     ExchangePeerDied,
     ExchangeTimeout,
 )
-from coupling.exchange import (
+from coupling.foam.exchange import (
     DATA_FILE,
     ExchangeChannel,
     dem_endpoints,
@@ -243,7 +243,7 @@ def test_concurrent_writer_never_shows_partial_messages(tmp_path):
         f"""
         import time
         import numpy as np
-        from coupling.exchange import to_dem_channel
+        from coupling.foam.exchange import to_dem_channel
         ch = to_dem_channel({str(tmp_path)!r}, {n_cells})
         for step in range({n_steps}):
             while ch.pending_steps():  # the protocol alternates: wait for the receipt
@@ -313,7 +313,7 @@ def test_message_written_just_before_peer_exit_is_still_read(tmp_path):
     peer = PopenPeer(
         f"""
         import numpy as np
-        from coupling.exchange import to_dem_channel
+        from coupling.foam.exchange import to_dem_channel
         ch = to_dem_channel({str(tmp_path)!r}, 5)
         ch.write_step(4, 0.4, {{"U": np.ones((5, 3)), "p": np.ones(5),
                                "gradp": np.ones((5, 3)), "alpha.water": np.ones(5)}})
@@ -371,7 +371,7 @@ def test_cost_per_macro_step_100k_cells(tmp_path):
 
 
 def test_poll_interval_keeps_the_oversleep_within_a_tenth_of_the_wait():
-    from coupling.exchange import POLL_FIRST_S, POLL_MAX_S, poll_interval
+    from coupling.foam.exchange import POLL_FIRST_S, POLL_MAX_S, poll_interval
 
     # a message landing at any time T is seen by T + poll_interval(T) at the latest
     for waited in (0.0, 1e-4, 5e-3, 0.02, 0.1, 0.3, 10.0):

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.config import load_scene, scene_from_dict
+from coupling.scene.schema import load_scene, scene_from_dict
 from dem.output import read_particle_file
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes" / "examples"
@@ -49,7 +49,7 @@ def _cloud(concurrent, n=6, seed=11, checkpoint=0.0):
 
 def _record_order(monkeypatch):
     """Log ("send", n) for each exchange message to the fluid and ("dem", t) per DEM call."""
-    from coupling.exchange import ExchangeChannel
+    from coupling.foam.exchange import ExchangeChannel
     from dem.simulation import Simulation
 
     events = []
@@ -78,7 +78,7 @@ def _record_order(monkeypatch):
 
 @pytest.fixture(scope="module")
 def serial_cloud(tmp_path_factory, solver_built):
-    from coupling.coupled_driver import CoupledRun
+    from coupling.runs.coupled_driver import CoupledRun
 
     out = tmp_path_factory.mktemp("serial") / "run"
     CoupledRun(_cloud(False), out, vtk=False).run()
@@ -86,7 +86,7 @@ def serial_cloud(tmp_path_factory, solver_built):
 
 
 def test_concurrent_run_sends_before_the_dem_advances(tmp_path, monkeypatch, serial_cloud):
-    from coupling.coupled_driver import CoupledRun
+    from coupling.runs.coupled_driver import CoupledRun
 
     events = _record_order(monkeypatch)
     run = CoupledRun(_cloud(True), tmp_path / "run", vtk=False)
@@ -116,7 +116,7 @@ def test_concurrent_run_sends_before_the_dem_advances(tmp_path, monkeypatch, ser
 
 
 def test_serial_run_sends_after_the_dem_advanced(tmp_path, monkeypatch, solver_built):
-    from coupling.coupled_driver import CoupledRun
+    from coupling.runs.coupled_driver import CoupledRun
 
     events = _record_order(monkeypatch)
     run = CoupledRun(_cloud(False), tmp_path / "run", vtk=False)
@@ -128,9 +128,9 @@ def test_serial_run_sends_after_the_dem_advanced(tmp_path, monkeypatch, solver_b
 
 
 def test_concurrent_single_sphere_reaches_terminal_velocity(tmp_path, solver_built):
-    from coupling.coupled_driver import CoupledRun
-    from coupling.coupling_checks import terminal_velocity
-    from coupling.toml_write import dumps_toml
+    from coupling.physics.checks import terminal_velocity
+    from coupling.runs.coupled_driver import CoupledRun
+    from coupling.scene.toml_write import dumps_toml
 
     data = tomllib.loads((SCENES / "coupled_settling_sphere.toml").read_text())
     data["coupled"]["concurrent"] = True
@@ -148,8 +148,8 @@ def test_concurrent_single_sphere_reaches_terminal_velocity(tmp_path, solver_bui
 
 
 def test_interrupted_concurrent_run_resumes_bit_for_bit(tmp_path, solver_built):
-    import coupling.coupled_driver as drv
-    from coupling.dem_driver import RunInterrupted
+    import coupling.runs.coupled_driver as drv
+    from coupling.runs.dem_driver import RunInterrupted
 
     scene = _cloud(True, checkpoint=0.01)
     ref_out = tmp_path / "reference"

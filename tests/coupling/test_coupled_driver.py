@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.config import load_scene, scene_from_dict
+from coupling.scene.schema import load_scene, scene_from_dict
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes" / "examples"
 
@@ -52,8 +52,8 @@ def _group_alive(pid):
 
 @pytest.mark.openfoam
 def test_single_sphere_reaches_schiller_naumann_terminal_velocity(tmp_path, solver_built):
-    from coupling.coupled_driver import CoupledRun
-    from coupling.coupling_checks import terminal_velocity
+    from coupling.physics.checks import terminal_velocity
+    from coupling.runs.coupled_driver import CoupledRun
     from dem.output import read_particle_file
 
     scene = load_scene(SCENES / "coupled_settling_sphere.toml")
@@ -99,8 +99,8 @@ def test_single_sphere_terminal_velocity_at_low_and_intermediate_re(
     """The same 1 mm sphere in liquids of 0.5 Pa s (Re = 0.003: Stokes) and 3 mPa s (Re = 34:
     Schiller-Naumann's correction +55 %), cells 20 d, released from rest; ``late`` is over
     7 response times (with the added mass) after the release."""
-    from coupling.coupled_driver import CoupledRun
-    from coupling.coupling_checks import terminal_velocity
+    from coupling.physics.checks import terminal_velocity
+    from coupling.runs.coupled_driver import CoupledRun
     from dem.output import read_particle_file
 
     data = tomllib.loads((SCENES / "coupled_settling_sphere.toml").read_text())
@@ -127,9 +127,9 @@ def test_single_sphere_terminal_velocity_at_low_and_intermediate_re(
 
 @pytest.mark.openfoam
 def test_cloud_newton_third_law_outputs_and_clean_stop(tmp_path, solver_built, monkeypatch):
-    import coupling.coupled_driver as drv
-    from coupling.exchange import ExchangeChannel
-    from coupling.foam_case import time_directories
+    import coupling.runs.coupled_driver as drv
+    from coupling.foam.case import time_directories
+    from coupling.foam.exchange import ExchangeChannel
     from dem.output import read_particle_file
 
     sent = []
@@ -194,7 +194,7 @@ def test_cloud_newton_third_law_outputs_and_clean_stop(tmp_path, solver_built, m
 
 @pytest.mark.openfoam
 def test_exception_mid_run_stops_the_solver(tmp_path, solver_built, monkeypatch):
-    import coupling.coupled_driver as drv
+    import coupling.runs.coupled_driver as drv
 
     real = drv.CoupledRun._macro_step
 
@@ -217,8 +217,8 @@ def test_exception_mid_run_stops_the_solver(tmp_path, solver_built, monkeypatch)
 def test_solver_killed_from_outside_is_reported(tmp_path, solver_built, monkeypatch):
     import signal
 
-    import coupling.coupled_driver as drv
-    from coupling.errors import ExchangePeerDied, FoamAppError
+    import coupling.runs.coupled_driver as drv
+    from coupling.foam.errors import ExchangePeerDied, FoamAppError
 
     real = drv.CoupledRun._macro_step
 

@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from coupling.coupling_checks import (
+from coupling.physics.checks import (
     CouplingStabilityError,
     CouplingWarning,
     check_coupling,

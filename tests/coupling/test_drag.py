@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from coupling import drag
-from coupling.void_fraction import UniformGrid, VoidFraction
+from coupling.physics import drag
+from coupling.physics.void_fraction import UniformGrid, VoidFraction
 
 RHO, MU, G = 1000.0, 1.0e-3, 9.81
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.config import scene_from_dict
+from coupling.scene.schema import scene_from_dict
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes" / "examples"
 _COURANT = re.compile(r"^Courant Number mean: \S+ max: (\S+)", re.MULTILINE)
@@ -52,7 +52,7 @@ def _scene(steps_per_macro):
 
 
 def _run(tmp_path, m):
-    from coupling.coupled_driver import CoupledRun
+    from coupling.runs.coupled_driver import CoupledRun
     from dem.output import read_particle_file
 
     out = tmp_path / f"m{m}"

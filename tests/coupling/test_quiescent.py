@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from coupling.drag import drag_beta
-from coupling.quiescent import QuiescentFluid, submerged_cap_volume
+from coupling.physics.drag import drag_beta
+from coupling.physics.quiescent import QuiescentFluid, submerged_cap_volume
 from dem.material import ContactMaterial
 from dem.simulation import Simulation
 from dem.state import build_bodies, sphere_template

@@ -11,7 +11,7 @@ the DEM frozen, run to a steady state: the torque is compared with Stokes' ``-8 
 omega``; the cube's walls add 0.3-1.6 % (a concentric sphere of the inscribed and the
 circumscribed radius, factor 1 / (1 - (R / b)^3)). Measured: +32.3 % / +23.4 % / +16.8 % at
 4 / 6 / 8 cells per d, first-order convergence (the effective surface of volume-fraction
-forcing with the growth of coupling.resolved_forces lies about 0.2 h outside the sphere in
+forcing with the growth of coupling.physics.resolved_forces lies about 0.2 h outside the sphere in
 rotation); the extrapolation of 4 and 6 gives +5.6 %, of 6 and 8 -3.0 %.
 """
 
@@ -26,8 +26,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from coupling.resolved_forces import ResolvedForces, lever_arms, rigid_velocity
-from coupling.void_fraction import UniformGrid, VoidFraction
+from coupling.physics.resolved_forces import ResolvedForces, lever_arms, rigid_velocity
+from coupling.physics.void_fraction import UniformGrid, VoidFraction
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes" / "examples"
 
@@ -123,8 +123,8 @@ def test_first_torque_starts_from_the_inside_fluids_spin():
 
 def _held_spin_torque(n, tmp_path, monkeypatch):
     """Steady torque on the sphere held spinning at 1 rad/s, over Stokes' value."""
-    from coupling.config import scene_from_dict
-    from coupling.coupled_driver import CoupledRun
+    from coupling.runs.coupled_driver import CoupledRun
+    from coupling.scene.schema import scene_from_dict
     from dem.simulation import Simulation
 
     path = SCENES / "resolved_settling_sphere.toml"

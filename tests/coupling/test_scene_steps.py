@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from coupling.config import load_scene
-from coupling.coupled_driver import CoupledRun
-from coupling.dem_driver import DemRun
+from coupling.runs.coupled_driver import CoupledRun
+from coupling.runs.dem_driver import DemRun
+from coupling.scene.schema import load_scene
 
 SHIPPED_MARGIN = 0.95
 """A limit that a shipped scene's explicit value may reach at most this fraction of."""

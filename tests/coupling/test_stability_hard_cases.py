@@ -2,7 +2,7 @@
 
 Each test's docstring says why its case is hard. All use :class:`CoupledRun` with the real
 demInterFoam on small boxes (seconds each). The pressure / drag coupling is explicit in the
-fluid fields of ``t_n`` and implicit in the slip (see :mod:`coupling.coupling_checks`).
+fluid fields of ``t_n`` and implicit in the slip (see :mod:`coupling.physics.checks`).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.config import scene_from_dict
-from coupling.coupling_checks import CouplingWarning, response_time, terminal_velocity
+from coupling.physics.checks import CouplingWarning, response_time, terminal_velocity
+from coupling.scene.schema import scene_from_dict
 
 
 def box_scene(
@@ -53,10 +53,10 @@ def newton_terminal_velocity(d, rho_s, rho_f, mu, g=9.81):
     """Terminal velocity, m/s, with the full Schiller-Naumann curve (Cd = 0.44 above Re 1000).
 
     Bisection on ``(rho_s - rho_f) g pi d^3 / 6 = Cd(Re) rho_f w^2 pi d^2 / 8``: an
-    independent check of :func:`coupling.coupling_checks.terminal_velocity` (which capped Re
+    independent check of :func:`coupling.physics.checks.terminal_velocity` (which capped Re
     at 1000 and gave 1.12 m/s for this sphere before it was fixed).
     """
-    from coupling.drag import schiller_naumann_cd
+    from coupling.physics.drag import schiller_naumann_cd
 
     lo, hi = 1e-6, 100.0
     for _ in range(200):
@@ -71,8 +71,8 @@ def newton_terminal_velocity(d, rho_s, rho_f, mu, g=9.81):
 
 def finite_fluid(case_dir):
     """Largest |U| over all written time folders (raises on NaN)."""
-    from coupling.foam_case import time_directories
-    from coupling.foam_io import read_internal_field, read_n_cells
+    from coupling.foam.case import time_directories
+    from coupling.foam.fields import read_internal_field, read_n_cells
 
     n = read_n_cells(case_dir)
     worst = 0.0
@@ -96,7 +96,7 @@ def test_light_particle_with_long_coupling_interval(tmp_path, solver_built):
     of 10 fluid steps). The implicit drag must put the sphere on its terminal velocity
     (Stokes, 0.54 mm/s) without overshoot; the check only warns.
     """
-    from coupling.coupled_driver import CoupledRun
+    from coupling.runs.coupled_driver import CoupledRun
     from dem.output import read_particle_file
 
     rho_s, rho_f, mu, d = 1050.0, 1000.0, 0.05, 1e-3
@@ -142,7 +142,7 @@ def test_compacted_bed_in_cells_smaller_than_the_particles(tmp_path, solver_buil
     while Ksl of cells inside the bed is huge (Gidaspow's Ergun branch at eps 0.3, 5e5
     kg m^-3 s^-1): the pressure must stay hydrostatic and the bed at rest.
     """
-    from coupling.coupled_driver import CoupledRun
+    from coupling.runs.coupled_driver import CoupledRun
     from dem.output import read_particle_file
 
     d = 4e-3
@@ -210,7 +210,7 @@ def test_particle_crossing_the_free_surface_at_speed(tmp_path, solver_built):
     its water terminal velocity (0.47 m/s) without a rebound or NaN, and the water stay calm
     (no velocity above the impact speed).
     """
-    from coupling.coupled_driver import CoupledRun
+    from coupling.runs.coupled_driver import CoupledRun
     from dem.output import read_particle_file
 
     v0 = 2.0
@@ -263,8 +263,8 @@ def test_particle_leaving_the_fluid_domain_stops_with_a_clear_message(tmp_path, 
     the time (and the scene option), not index outside the grid or hang; the solver must be
     stopped (no orphan process) and the run marked failed.
     """
-    from coupling.coupled_driver import CoupledRun
-    from coupling.dem_driver import DomainLeft
+    from coupling.runs.coupled_driver import CoupledRun
+    from coupling.runs.dem_driver import DomainLeft
 
     scene = box_scene(
         "leaving",

@@ -1,6 +1,6 @@
 """Hindered settling of a suspension: the coupled CFD-DEM run against Richardson-Zaki.
 
-Model exercised: the *coupled* one (:class:`coupling.coupled_driver.CoupledRun`, demInterFoam
+Model exercised: the *coupled* one (:class:`coupling.runs.coupled_driver.CoupledRun`, demInterFoam
 in exchange mode), not the quiescent model. A closed 1-D column of viscous liquid (one fluid
 cell across, slip sides, walls at top and bottom; the ``column`` case kind through
 :class:`ClosedColumnRun`) holds a uniform suspension of 960 glass spheres (d = 1 mm) at solid
@@ -34,9 +34,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.config import scene_from_dict
-from coupling.coupled_driver import CoupledRun
-from coupling.foam_case import ColumnCase
+from coupling.foam.case import ColumnCase
+from coupling.runs.coupled_driver import CoupledRun
+from coupling.scene.schema import scene_from_dict
 
 RHO, MU, RHO_S, G_ACC = 1000.0, 0.1, 2500.0, 9.81
 D = 1.0e-3
@@ -70,7 +70,7 @@ class ClosedColumnRun(CoupledRun):
 
 def stokes_terminal_velocity():
     """Isolated terminal velocity, m s^-1 (Schiller-Naumann; Re = 0.08 here)."""
-    from coupling.coupling_checks import terminal_velocity
+    from coupling.physics.checks import terminal_velocity
 
     return terminal_velocity(D, RHO_S, RHO, MU, G_ACC)
 

@@ -2,9 +2,9 @@
 
 A 1-D column (one 4 mm fluid cell across, slip sides, 14 cells high) of water with a fixed
 inlet velocity U_s at the bottom and a fixed-pressure outlet at the top, run by
-:class:`coupling.coupled_driver.CoupledRun` with demInterFoam in exchange mode. The slope
+:class:`coupling.runs.coupled_driver.CoupledRun` with demInterFoam in exchange mode. The slope
 case kind has no inlet, so the test uses :class:`ColumnRun`, a subclass whose
-``fluid_case`` returns the ``column`` kind of :mod:`coupling.foam_case` with the same fluid,
+``fluid_case`` returns the ``column`` kind of :mod:`coupling.foam.case` with the same fluid,
 run and coupling settings. The bed is a simple-cubic lattice of 512 glass spheres
 (d = 1 mm, 4 x 4 per layer, 32 layers, eps = 1 - pi/6 = 0.476) resting on a DEM-only floor
 8 mm above the inlet; the drag law is ``gidaspow`` (Ergun below eps = 0.8), the void
@@ -34,7 +34,7 @@ run, 8 s per fluidised run (plus the first run's JIT compile).
 
 Numerics that matter (measured; see docs/coupling_validation.md): a coupling interval of
 0.25 ms. At 1 ms the fixed bed is right but the lifted bed blows up within 20 ms (bed speed
-1 m/s) although :func:`coupling.coupling_checks.check_coupling` reports it stable
+1 m/s) although :func:`coupling.physics.checks.check_coupling` reports it stable
 (|G| = 0.57, limit 5.9 ms). Contacts E = 1e7 Pa, restitution 0.1 (E = 1e6 makes the bed's
 own settling oscillate into the same instability).
 """
@@ -48,9 +48,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.config import scene_from_dict
-from coupling.coupled_driver import CoupledRun
-from coupling.foam_case import ColumnCase
+from coupling.foam.case import ColumnCase
+from coupling.runs.coupled_driver import CoupledRun
+from coupling.scene.schema import scene_from_dict
 
 RHO, MU, RHO_S, G_ACC = 1000.0, 1.0e-3, 2500.0, 9.81
 LATTICE = 1.0e-3  # sphere spacing, m
@@ -193,7 +193,7 @@ def run_bed(root, u_s, end, average_from):
         p_rgh of the bottom cell minus the top cell), both averaged over the macro steps
         from ``average_from`` s on; ``lift`` (m, the bed's mean rise), ``wall_s``.
     """
-    from coupling.exchange import ExchangeChannel
+    from coupling.foam.exchange import ExchangeChannel
     from dem.output import read_particle_file
 
     z = (np.arange(round(HEIGHT / CELL)) + 0.5) * CELL

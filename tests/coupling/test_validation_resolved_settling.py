@@ -1,11 +1,12 @@
 """Resolved mode: a single sphere settling in a closed box of viscous liquid, 8 cells per d.
 
-Case (:mod:`coupling.settling_validation`, ``scenes/examples/resolved_settling_sphere.toml``):
+Case (:mod:`coupling.physics.settling_validation`,
+``scenes/examples/resolved_settling_sphere.toml``):
 d = 10 mm, rho_s = 2000 kg/m^3 in a liquid of 1000 kg/m^3 and 0.25 Pa s, closed box
 6 d x 6 d x 9 d, released from rest 2 d below the lid. Reference: the Schiller-Naumann
 terminal velocity (w_inf = 0.1451 m/s, Re = 5.8) times Di Felice's (1996) wall factor for a
 tube of 1.106 times the box side (the creeping-flow equivalence of a square duct, Happel &
-Brenner): 0.7637, so w_ref = 0.1108 m/s (:mod:`coupling.wall_factor`). Asserted: the mean
+Brenner): 0.7637, so w_ref = 0.1108 m/s (:mod:`coupling.physics.wall_factor`). Asserted: the mean
 speed over t = 0.3-0.4 s (fallen 3-4 d, over 10 relaxation times) within 10 % of w_ref, on
 a plateau (speed changing by less than 2 % across the window: the viscous approach still
 adds about 1 %), and the fluid force then carrying the weight within 2 %. Measured numbers:
@@ -13,7 +14,7 @@ adds about 1 %), and the fluid force then carrying the weight within 2 %. Measur
 ``docs/coupling_validation.md``.
 
 The fast tests check the pieces: the wall factors against each other and their limits, the
-1-D model behind the forcing map's growth (:data:`coupling.resolved_forces.SURFACE_SHIFT`),
+1-D model behind the forcing map's growth (:data:`coupling.physics.resolved_forces.SURFACE_SHIFT`),
 the forcing map (no eps floor, exact grown volume) and the force at rest (buoyancy only) and
 under acceleration (the inside fluid's momentum).
 """
@@ -26,9 +27,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from coupling.resolved_forces import SURFACE_SHIFT, ResolvedForces
-from coupling.void_fraction import UniformGrid, VoidFraction
-from coupling.wall_factor import (
+from coupling.physics.resolved_forces import SURFACE_SHIFT, ResolvedForces
+from coupling.physics.void_fraction import UniformGrid, VoidFraction
+from coupling.physics.wall_factor import (
     di_felice_exponent,
     di_felice_factor,
     haberman_sayre_factor,
@@ -180,8 +181,8 @@ def test_force_at_rest_is_buoyancy_and_acceleration_adds_the_inside_fluid():
 def test_resolved_sphere_reaches_the_wall_corrected_terminal_velocity(tmp_path, solver_built):
     import json
 
-    from coupling.coupled_driver import CoupledRun
-    from coupling.settling_validation import WINDOW, plateau, reference, settling_scene
+    from coupling.physics.settling_validation import WINDOW, plateau, reference, settling_scene
+    from coupling.runs.coupled_driver import CoupledRun
     from dem.output import read_particle_file
 
     scene = settling_scene(8)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from coupling.void_fraction import (
+from coupling.physics.void_fraction import (
     DIVIDED_POINTS,
     NonUniformMeshError,
     UniformGrid,
@@ -216,7 +216,7 @@ def test_gather_is_transpose_of_scatter_and_trilinear_is_exact_for_linear():
 
 
 def test_graded_mesh_is_rejected():
-    from coupling.foam_io import read_poly_mesh
+    from coupling.foam.fields import read_poly_mesh
 
     mesh = read_poly_mesh(FIXTURES / "ascii")
     with pytest.raises(NonUniformMeshError):
@@ -225,16 +225,16 @@ def test_graded_mesh_is_rejected():
 
 @pytest.mark.openfoam
 def test_blockmesh_cell_order_is_x_fastest(tmp_path):
-    from coupling.errors import FoamNotInstalledError
+    from coupling.foam.errors import FoamNotInstalledError
 
     try:
-        from coupling.foam_env import foam_environment
+        from coupling.foam.env import foam_environment
 
         foam_environment()
     except FoamNotInstalledError as exc:
         pytest.skip(f"OpenFOAM not installed: {exc}")
-    from coupling.foam_case import ColumnCase, generate_case
-    from coupling.foam_io import read_poly_mesh
+    from coupling.foam.case import ColumnCase, generate_case
+    from coupling.foam.fields import read_poly_mesh
 
     case = ColumnCase(width_x=0.05, width_y=0.03, height=0.07, cell_size=0.01, sides="cyclic")
     path = generate_case(case, tmp_path, "grid")
@@ -304,8 +304,8 @@ def _explicit_kernel_entries(pos, r, first, a, grid):
 def test_kernel_map_is_the_explicit_entry_list_in_product_form():
     """Clumps of 1-4 members at walls and across the periodic bounds: the product-form map
     scatters and gathers what an explicit list of the kernel's entries gives."""
-    from coupling.kernel_map import KernelCellMap
-    from coupling.void_fraction import CellMap
+    from coupling.physics.kernel_map import KernelCellMap
+    from coupling.physics.void_fraction import CellMap
 
     rng = np.random.default_rng(21)
     n_b = 40

@@ -16,20 +16,24 @@ def _tree(tmp_path):
 
 def test_coupling_kernel_files_are_in_the_key(tmp_path):
     names = {p.relative_to(ROOT).as_posix() for p in kernel_sources()}
-    # kernels of the void fraction inline coupling/cell_index.py
-    assert {"coupling/cell_index.py", "coupling/void_fraction.py", "dem/contact.py"} <= names
-    assert "coupling/config.py" not in names
+    # kernels of the void fraction inline coupling/physics/cell_index.py
+    assert {
+        "coupling/physics/cell_index.py",
+        "coupling/physics/void_fraction.py",
+        "dem/contact.py",
+    } <= names
+    assert "coupling/scene/schema.py" not in names
 
 
 def test_a_change_to_an_inlined_coupling_kernel_changes_the_key(tmp_path):
     root = _tree(tmp_path)
     before = source_hash(root)
     assert before == source_hash(root)
-    cell_index = root / "coupling" / "cell_index.py"
+    cell_index = root / "coupling" / "physics" / "cell_index.py"
     cell_index.write_text(cell_index.read_text() + "\n# changed\n")
     assert source_hash(root) != before
     # a file without kernels leaves the cache alone
     after = source_hash(root)
-    config = root / "coupling" / "config.py"
+    config = root / "coupling" / "scene" / "schema.py"
     config.write_text(config.read_text() + "\n# changed\n")
     assert source_hash(root) == after

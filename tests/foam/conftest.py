@@ -36,8 +36,8 @@ DAMBREAK_COARSE_CELLS = 12 * 4 + 10 * 4 + (12 + 2 + 10) * 21
 @pytest.fixture(scope="session")
 def foam_env() -> dict[str, str]:
     """Environment for OpenFOAM subprocesses; skips when OpenFOAM is not installed."""
-    from coupling.errors import FoamNotInstalledError
-    from coupling.foam_env import foam_environment
+    from coupling.foam.env import foam_environment
+    from coupling.foam.errors import FoamNotInstalledError
 
     try:
         return foam_environment()
@@ -48,7 +48,7 @@ def foam_env() -> dict[str, str]:
 @pytest.fixture(scope="session")
 def dem_solver(foam_env) -> Path:
     """Path of an up-to-date demInterFoam (recompiled if its sources changed)."""
-    from coupling.foam_setup import FoamSetupError, ensure_solver
+    from coupling.foam.install import FoamSetupError, ensure_solver
 
     try:
         return ensure_solver(quiet=True)
@@ -98,7 +98,7 @@ def make_dambreak_case(
     Path
         The case folder, with ``constant/polyMesh`` and ``0/alpha.water`` set.
     """
-    from coupling.foam_runner import run_app
+    from coupling.foam.runner import run_app
 
     src = dambreak_tutorial()
     shutil.copytree(src, dest)

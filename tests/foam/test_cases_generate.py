@@ -6,7 +6,7 @@ and values; those marked ``openfoam`` generate real cases and check patch types,
 and the set volumes against closed-form values.
 
 ``python tests/foam/test_cases_generate.py`` prints the solver cost per cell and time step on
-the slope case at two grid sizes (see :func:`coupling.solver_cost.measure_solver_cost`).
+the slope case at two grid sizes (see :func:`coupling.foam.solver_cost.measure_solver_cost`).
 """
 
 from __future__ import annotations
@@ -19,9 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling import foam_case
-from coupling.errors import FoamNotInstalledError
-from coupling.foam_case import (
+from coupling.foam import case as foam_case
+from coupling.foam.case import (
     CASE_KINDS,
     CASE_PARAMETERS,
     TEMPLATE_ROOT,
@@ -39,8 +38,9 @@ from coupling.foam_case import (
     generate_case,
     time_directories,
 )
-from coupling.foam_env import foam_environment
-from coupling.solver_cost import measure_solver_cost
+from coupling.foam.env import foam_environment
+from coupling.foam.errors import FoamNotInstalledError
+from coupling.foam.solver_cost import measure_solver_cost
 
 try:
     foam_environment()
@@ -307,12 +307,12 @@ def test_generate_refuses_existing_and_foreign_folders(tmp_path):
 
 def test_failed_generation_leaves_nothing(tmp_path, monkeypatch):
     """If blockMesh fails, neither the case nor its temporary folder remains."""
-    import coupling.foam_runner
+    import coupling.foam.runner
 
     def failing_run_app(app, case_dir, args=(), **kwargs):
         raise RuntimeError(f"{app} failed")
 
-    monkeypatch.setattr(coupling.foam_runner, "run_app", failing_run_app)
+    monkeypatch.setattr(coupling.foam.runner, "run_app", failing_run_app)
     with pytest.raises(RuntimeError, match="blockMesh failed"):
         generate_case(SlopeCase(cell_size=0.5), tmp_path, "slope")
     assert list(tmp_path.iterdir()) == []
@@ -329,7 +329,7 @@ def test_time_directories_sorted_numeric(tmp_path):
 
 
 def _boundary(path: Path) -> dict[str, dict[str, str]]:
-    from coupling.foam_io import read_boundary
+    from coupling.foam.fields import read_boundary
 
     return read_boundary(path / "constant" / "polyMesh" / "boundary")
 
@@ -339,7 +339,7 @@ def _boundary(path: Path) -> dict[str, dict[str, str]]:
 @pytest.mark.parametrize("sides", ["wall", "cyclic", "empty", "slip"])
 def test_slope_mesh_patches_and_water_volume(tmp_path, sides):
     """Slope channel 0.8 x 0.2 x 0.3 m at 0.05 m: patches by option, water = L W h."""
-    from coupling.foam_io import read_internal_field, read_poly_mesh
+    from coupling.foam.fields import read_internal_field, read_poly_mesh
 
     case = SlopeCase(length=0.8, width=0.2, depth=0.3, water_depth=0.2, cell_size=0.05,
                      sides=sides)  # fmt: skip
@@ -366,7 +366,7 @@ def test_slope_mesh_patches_and_water_volume(tmp_path, sides):
 @pytest.mark.skipif(not HAVE_FOAM, reason="OpenFOAM v1912 is not installed")
 def test_column_block_fields_and_patches(tmp_path):
     """Column with inlet/outlet and a porous block: alphaSolid, Ksl set only in the block."""
-    from coupling.foam_io import read_internal_field, read_poly_mesh
+    from coupling.foam.fields import read_internal_field, read_poly_mesh
 
     block = SolidBlock(z_min=0.1, z_max=0.3, alpha_solid=0.4, ksl=2.5e4)
     case = ColumnCase(width_x=0.1, width_y=0.05, height=0.5, cell_size=0.025, bottom="inlet",
@@ -390,7 +390,7 @@ def test_column_block_fields_and_patches(tmp_path):
 @pytest.mark.skipif(not HAVE_FOAM, reason="OpenFOAM v1912 is not installed")
 def test_dambreak_column_area(tmp_path):
     """2-D dam break: the water column covers a x 2a of the tank (one cell thick)."""
-    from coupling.foam_io import read_internal_field, read_poly_mesh
+    from coupling.foam.fields import read_internal_field, read_poly_mesh
 
     a = 0.05715
     case = DamBreakCase(column_width=a, cell_size=a / 10)
@@ -414,7 +414,7 @@ def test_dambreak_column_area(tmp_path):
 def test_solver_cost_per_cell_is_grid_independent(tmp_path):
     """The cost per cell-step at 0.1 m and 0.05 m cells (24k and 192k cells) is 0.3-50 us and
     differs by less than a factor 3 between the grids (the solvers scale about linearly)."""
-    from coupling.foam_setup import solver_path
+    from coupling.foam.install import solver_path
 
     solver = "demInterFoam" if solver_path().is_file() else "interFoam"
     coarse = measure_solver_cost(tmp_path, 0.1, solver=solver)

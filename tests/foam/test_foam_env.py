@@ -1,4 +1,4 @@
-"""Tests of the OpenFOAM environment (coupling.foam_env) and runner (coupling.foam_runner).
+"""Tests of the OpenFOAM environment (coupling.foam.env) and runner (coupling.foam.runner).
 
 The runner tests run real OpenFOAM v1912 applications (blockMesh, decomposePar, icoFoam,
 reconstructPar, checkMesh under mpirun) on a 24-cell case; they are skipped when OpenFOAM is
@@ -15,22 +15,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.errors import FoamAppError, FoamNotInstalledError
-from coupling.foam_env import (
+from coupling.foam.env import (
     OPENFOAM_PROJECT_DIR,
     build_foam_environment,
     foam_environment,
     user_appbin,
     user_libbin,
 )
-from coupling.foam_io import (
+from coupling.foam.errors import FoamAppError, FoamNotInstalledError
+from coupling.foam.fields import (
     gather_decomposed,
     processor_dirs,
     read_cell_proc_addressing,
     read_internal_field,
     read_n_cells,
 )
-from coupling.foam_runner import (
+from coupling.foam.runner import (
     LongRunningSolver,
     build_command,
     decompose,

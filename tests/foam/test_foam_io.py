@@ -1,4 +1,4 @@
-"""Tests of coupling.foam_io against files OpenFOAM v1912 wrote (tests/data/foam).
+"""Tests of coupling.foam.fields against files OpenFOAM v1912 wrote (tests/data/foam).
 
 The fixtures come from ``tests/data/foam/make_fixtures.py``: a 4 x 3 x 2 graded block
 (0.4 m x 0.3 m x 0.2 m, simpleGrading (2 1 0.5)), setFields, writeCellCentres,
@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.errors import FoamFormatError, FoamNotInstalledError
-from coupling.foam_env import foam_environment
-from coupling.foam_io import (
+from coupling.foam.env import foam_environment
+from coupling.foam.errors import FoamFormatError, FoamNotInstalledError
+from coupling.foam.fields import (
     gather_decomposed,
     processor_dirs,
     read_boundary,
@@ -33,7 +33,7 @@ from coupling.foam_io import (
     write_field,
     write_internal_field,
 )
-from coupling.foam_runner import run_app
+from coupling.foam.runner import run_app
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "foam"
 FORMATS = ["ascii", "binary"]

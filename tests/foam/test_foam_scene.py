@@ -1,13 +1,13 @@
 """Fluid-only scenes: parsing and every validation error, and the three examples run end to end.
 
 The first part needs no OpenFOAM: the example scenes load, defaults come from the case
-dataclasses, the resolved scene reads back equal, each rule of :mod:`coupling.foam_scene`
+dataclasses, the resolved scene reads back equal, each rule of :mod:`coupling.foam.scene`
 raises a :class:`SceneError` naming the key, the value and what is allowed, the decomposition
 split is valid, and the CLI reports bad input and a missing OpenFOAM with exit status 2 before
 anything is written.
 
 The part marked ``openfoam`` runs ``scenes/examples/foam_{dambreak,column,slope}.toml``
-through :func:`coupling.cli.main` (about 1 s of solver time each on 2 cores) and checks a
+through :func:`coupling.runs.cli.main` (about 1 s of solver time each on 2 cores) and checks a
 physical number of each: the dam-break front moves downstream while the water volume is
 conserved to 1e-6 (measured 2.6e-7), the pressure drop across the porous block of the column
 is Ksl U_s L / eps^2 within 3 % (measured -2.0 %, the first-order block-edge deficit of
@@ -32,11 +32,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling import foam_run
-from coupling.cli import main
-from coupling.config import RESOLVED_SCENE_NAME, SceneError
-from coupling.errors import FoamNotInstalledError
-from coupling.foam_case import (
+from coupling.foam import fluid_only as foam_run
+from coupling.foam.case import (
     ColumnCase,
     CouplingSettings,
     DamBreakCase,
@@ -47,8 +44,9 @@ from coupling.foam_case import (
     SolidBlock,
     time_directories,
 )
-from coupling.foam_env import foam_environment
-from coupling.foam_scene import (
+from coupling.foam.env import foam_environment
+from coupling.foam.errors import FoamNotInstalledError
+from coupling.foam.scene import (
     CELL_TOLERANCE,
     FoamScene,
     decomposition_split,
@@ -58,7 +56,9 @@ from coupling.foam_scene import (
     load_foam_scene,
     write_resolved_foam_scene,
 )
-from coupling.toml_write import dumps_toml
+from coupling.runs.cli import main
+from coupling.scene.schema import RESOLVED_SCENE_NAME, SceneError
+from coupling.scene.toml_write import dumps_toml
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "scenes" / "examples"
@@ -363,7 +363,7 @@ def _needs_dem_solver(request) -> None:
 
 def _fields(case_dir: Path, name: str, n_cells: int) -> list[tuple[float, np.ndarray]]:
     """(time, internal field) of every written time after 0."""
-    from coupling.foam_io import read_internal_field
+    from coupling.foam.fields import read_internal_field
 
     return [
         (t, read_internal_field(folder / name, n_cells))
@@ -378,7 +378,7 @@ def _marker(out: Path) -> dict:
 
 def _dambreak_front_and_volume(case_dir: Path, a: float):
     """(times, front Z = x / a on the floor, water volume m^3) at every written time."""
-    from coupling.foam_io import read_internal_field, read_poly_mesh
+    from coupling.foam.fields import read_internal_field, read_poly_mesh
 
     mesh = read_poly_mesh(case_dir)
     centres, volumes = mesh.cell_centres(), mesh.cell_volumes()
@@ -441,7 +441,7 @@ def test_dambreak_on_two_ranks_matches_serial(tmp_path, capsys):
 
 @needs_foam
 def test_column_example_pressure_drop_is_darcy(tmp_path, capsys, request):
-    from coupling.foam_io import read_internal_field, read_poly_mesh
+    from coupling.foam.fields import read_internal_field, read_poly_mesh
 
     _needs_dem_solver(request)
     out = tmp_path / "run"
@@ -469,7 +469,7 @@ def test_column_example_pressure_drop_is_darcy(tmp_path, capsys, request):
 @needs_foam
 def test_slope_example_still_water_stays_at_rest(tmp_path, capsys, request):
     """Run through ``gravelfoam run``, which hands the fluid-only scene to the same code."""
-    from coupling.foam_io import read_poly_mesh
+    from coupling.foam.fields import read_poly_mesh
 
     _needs_dem_solver(request)
     out = tmp_path / "run"
@@ -515,7 +515,7 @@ def test_sigterm_stops_the_solver_and_resume_finishes(tmp_path, capsys, request)
     scene.write_text(dumps_toml(_with("slope", "foam_case.run.end_time", 6.0)))
     out = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "coupling.cli", "foam", str(scene), "--out", str(out)],
+        [sys.executable, "-m", "coupling.runs.cli", "foam", str(scene), "--out", str(out)],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,

@@ -12,13 +12,13 @@ import shutil
 import numpy as np
 import pytest
 
-from coupling.foam_setup import INSTALLED_BINARY
+from coupling.foam.install import INSTALLED_BINARY
 
 END_TIME = 0.05
 
 
 def _final_fields(case, n_cells):
-    from coupling.foam_io import read_internal_field
+    from coupling.foam.fields import read_internal_field
 
     folder = case / repr(END_TIME)
     alpha = read_internal_field(folder / "alpha.water", n_cells)

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from coupling import foam_setup
+from coupling.foam import install as foam_setup
 
 POLICY = """openfoam:
   Installed: 1912.200626-1+b1

@@ -2,7 +2,7 @@
 
 * static, uniform alphaSolid = 0.5 and Ksl = 0: in model A a uniform fluid fraction cancels
   from every term, so the flow equals the eps = 1 flow to round-off;
-* exchange: Python plays the DEM side with :mod:`coupling.exchange` for 3 macro steps and a
+* exchange: Python plays the DEM side with :mod:`coupling.foam.exchange` for 3 macro steps and a
   stop; a strong uniform drag (Ksl = 1e6 kg m^-3 s^-1, Us = 0) holds the collapsing column
   back below the Darcy bound |U| <= rho_w g / Ksl;
 * resolved (direct forcing): Archimedes on a submerged fixed block, fluid held in a block;
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.foam_setup import INSTALLED_BINARY
+from coupling.foam.install import INSTALLED_BINARY
 
 RHO_WATER = 1000.0  # kg/m^3, damBreak's constant/transportProperties
 G = 9.81  # m/s^2
@@ -47,7 +47,7 @@ def test_static_uniform_porosity_cancels(
 ):
     """Uniform eps = 0.5 gives the eps = 1 flow to round-off; both are interFoam's flow up to
     the continuity-error term -Sp(ddt(eps rho) + div(eps rhoPhi), U) that interFoam omits."""
-    from coupling.foam_io import read_internal_field
+    from coupling.foam.fields import read_internal_field
 
     n = dambreak_factory.n_cells
     ref = dambreak_factory(tmp_path / "ref", end_time=0.05)
@@ -78,9 +78,9 @@ def test_static_uniform_porosity_cancels(
 
 @pytest.mark.openfoam
 def test_exchange_three_macro_steps_then_stop(tmp_path, dem_solver, dambreak_factory):
-    from coupling.exchange import dem_endpoints
-    from coupling.foam_io import read_internal_field
-    from coupling.foam_runner import LongRunningSolver
+    from coupling.foam.exchange import dem_endpoints
+    from coupling.foam.fields import read_internal_field
+    from coupling.foam.runner import LongRunningSolver
 
     n = dambreak_factory.n_cells
     ksl = 1.0e6
@@ -140,7 +140,7 @@ def _resolved_case(factory, dest, end_time, solid_box, water_top=None):
 
     ``water_top``: if given, water fills the whole width up to this height (a tank at rest).
     """
-    from coupling.foam_runner import run_app
+    from coupling.foam.runner import run_app
 
     case = factory(
         dest,
@@ -177,7 +177,7 @@ def test_resolved_submerged_block_feels_archimedes_force(
 ):
     """Tank at rest, fixed block fully submerged: force density = rho_w*g upwards in every
     solid cell, and its integral is Archimedes' rho_w*g*V (paper eqs. 11-12)."""
-    from coupling.foam_io import read_internal_field
+    from coupling.foam.fields import read_internal_field
 
     n = dambreak_factory.n_cells
     case = _resolved_case(
@@ -204,7 +204,7 @@ def test_resolved_block_holds_fluid_still_in_collapse(
 ):
     """A fixed block at the foot of the collapsing column: direct forcing keeps the fluid in it
     nearly still (|U| < 10 % of the flow's maximum) while the water pushes it up and out."""
-    from coupling.foam_io import read_internal_field
+    from coupling.foam.fields import read_internal_field
 
     n = dambreak_factory.n_cells
     case = _resolved_case(dambreak_factory, tmp_path / "collapse", 0.02, ((0, 0), (0.06, 0.06)))
@@ -226,8 +226,8 @@ def test_resolved_block_holds_fluid_still_in_collapse(
 def test_exchange_faults_stop_the_solver_with_a_message(
     tmp_path, dem_solver, dambreak_factory, fault
 ):
-    from coupling.exchange import dem_endpoints
-    from coupling.foam_runner import LongRunningSolver
+    from coupling.foam.exchange import dem_endpoints
+    from coupling.foam.runner import LongRunningSolver
 
     n = dambreak_factory.n_cells
     case = dambreak_factory(
@@ -256,8 +256,8 @@ def test_free_surface_off_is_single_phase_water_at_rest(
 ):
     """freeSurface off: no alpha transport, alpha.water = 1 everywhere; the damBreak box then is
     a water-filled tank open at the top, which stays at rest with p - p_top = rho_w g (H - y)."""
-    from coupling.foam_io import read_internal_field
-    from coupling.foam_runner import run_app
+    from coupling.foam.fields import read_internal_field
+    from coupling.foam.runner import run_app
 
     n = dambreak_factory.n_cells
     case = dambreak_factory(

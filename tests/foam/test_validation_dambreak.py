@@ -22,17 +22,17 @@ import math
 import numpy as np
 import pytest
 
-from coupling.errors import FoamNotInstalledError
-from coupling.foam_case import (
+from coupling.foam.case import (
     CouplingSettings,
     DamBreakCase,
     RunControl,
     generate_case,
     time_directories,
 )
-from coupling.foam_env import foam_environment
-from coupling.foam_io import read_internal_field, read_poly_mesh
-from coupling.foam_runner import run_app
+from coupling.foam.env import foam_environment
+from coupling.foam.errors import FoamNotInstalledError
+from coupling.foam.fields import read_internal_field, read_poly_mesh
+from coupling.foam.runner import run_app
 
 try:
     foam_environment()
@@ -70,7 +70,7 @@ MAX_RELEASE_DELAY_T = 0.35
 def solver_choice() -> str:
     """Return ``"demInterFoam"`` when the project's solver is built, else ``"interFoam"``."""
     try:
-        from coupling.foam_setup import solver_path
+        from coupling.foam.install import solver_path
     except ImportError:
         return "interFoam"
     try:

@@ -33,8 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from coupling.errors import FoamNotInstalledError
-from coupling.foam_case import (
+from coupling.foam.case import (
     ColumnCase,
     CouplingSettings,
     FluidProperties,
@@ -44,9 +43,10 @@ from coupling.foam_case import (
     generate_case,
     time_directories,
 )
-from coupling.foam_env import foam_environment
-from coupling.foam_io import read_field, read_internal_field, read_poly_mesh
-from coupling.foam_runner import run_app
+from coupling.foam.env import foam_environment
+from coupling.foam.errors import FoamNotInstalledError
+from coupling.foam.fields import read_field, read_internal_field, read_poly_mesh
+from coupling.foam.runner import run_app
 
 try:
     foam_environment()
@@ -85,7 +85,7 @@ def ergun_ksl(u_s: float) -> float:
 def dem_solver_built() -> bool:
     """True when demInterFoam is built (``make openfoam`` rebuilds it when its sources change)."""
     try:
-        from coupling.foam_setup import solver_path
+        from coupling.foam.install import solver_path
 
         return solver_path().is_file()
     except Exception:  # no setup module or a half-made build tree

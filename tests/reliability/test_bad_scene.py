@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from coupling.config import SceneError, load_scene
-from coupling.toml_write import dumps_toml
+from coupling.scene.schema import SceneError, load_scene
+from coupling.scene.toml_write import dumps_toml
 
 FILE = "bad_scene.toml"
 DELETE = object()

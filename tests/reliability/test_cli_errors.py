@@ -14,12 +14,12 @@ from pathlib import Path
 
 import pytest
 
-import coupling.foam_env as foam_env
-import coupling.foam_runner as foam_runner
-import coupling.foam_setup as foam_setup
-from coupling.cli import main
-from coupling.errors import FoamNotInstalledError
-from coupling.toml_write import dumps_toml
+import coupling.foam.env as foam_env
+import coupling.foam.install as foam_setup
+import coupling.foam.runner as foam_runner
+from coupling.foam.errors import FoamNotInstalledError
+from coupling.runs.cli import main
+from coupling.scene.toml_write import dumps_toml
 
 SCENE = {
     "name": "cli",
@@ -77,7 +77,7 @@ def test_unknown_command_and_missing_out(capsys):
 
 
 def test_disk_full_while_writing_gives_exit_4_and_the_way_on(tmp_path, capsys, monkeypatch):
-    import coupling.dem_driver as dem_driver
+    import coupling.runs.dem_driver as dem_driver
 
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "o" / "x"))
@@ -89,7 +89,7 @@ def test_disk_full_while_writing_gives_exit_4_and_the_way_on(tmp_path, capsys, m
 
 
 def test_an_unexpected_error_is_not_swallowed(tmp_path, monkeypatch):
-    import coupling.dem_driver as dem_driver
+    import coupling.runs.dem_driver as dem_driver
 
     def broken(*args, **kwargs):
         raise ZeroDivisionError("a bug")
@@ -137,7 +137,7 @@ def test_cli_reports_missing_openfoam_as_an_input_error(tmp_path, capsys, monkey
             foam_env.build_foam_environment(project_dir=missing)
 
     monkeypatch.setitem(
-        sys.modules, "coupling.coupled_driver", types.SimpleNamespace(CoupledRun=CoupledRun)
+        sys.modules, "coupling.runs.coupled_driver", types.SimpleNamespace(CoupledRun=CoupledRun)
     )
     data = dict(SCENE, fluid="coupled", coupled={"cell_size": 0.05})
     code, err = _run(capsys, "run", _write(tmp_path, data), "--out", tmp_path / "o")

@@ -35,9 +35,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.checkpoint import CHECKPOINT, load_checkpoint
-from coupling.config import load_scene
-from coupling.toml_write import dumps_toml
+from coupling.runs.checkpoint import CHECKPOINT, load_checkpoint
+from coupling.scene.schema import load_scene
+from coupling.scene.toml_write import dumps_toml
 from dem.output import read_particle_file
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -68,7 +68,7 @@ def write_scene(folder: Path, n=6, seed=7, bodies=None, **run) -> Path:
 
 
 def _coupled(scene_path, out, **kwargs):
-    from coupling.coupled_driver import CoupledRun
+    from coupling.runs.coupled_driver import CoupledRun
 
     kwargs.setdefault("vtk", False)
     return CoupledRun(load_scene(scene_path), out, **kwargs)
@@ -85,7 +85,7 @@ def reference(tmp_path_factory, solver_built):
 
 def _assert_same_run(out, reference):
     """Every frame and the last fluid fields equal the reference run's (bit for bit)."""
-    from coupling.foam_io import read_internal_field
+    from coupling.foam.fields import read_internal_field
 
     ref_out, ref = reference
     run = read_particle_file(out / "particles.h5")
@@ -130,7 +130,7 @@ def _group_alive(pgid):
 
 def _cli(*args):
     return subprocess.Popen(
-        [sys.executable, "-m", "coupling.cli", *map(str, args)],
+        [sys.executable, "-m", "coupling.runs.cli", *map(str, args)],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -155,8 +155,8 @@ def _wait_for(path: Path, proc, timeout=120.0):
 
 
 def test_sigint_stops_solver_writes_checkpoint_and_resume_is_the_same_run(tmp_path, reference):
-    import coupling.coupled_driver as drv
-    from coupling.dem_driver import RunInterrupted
+    import coupling.runs.coupled_driver as drv
+    from coupling.runs.dem_driver import RunInterrupted
 
     scene = write_scene(tmp_path)
     out = tmp_path / "out"
@@ -252,8 +252,8 @@ def test_solver_killed_is_reported_with_its_log_and_resume_is_the_same_run(tmp_p
 
 
 def test_courant_explosion_in_the_solver_stops_at_the_first_bad_step(tmp_path, monkeypatch):
-    import coupling.coupled_driver as drv
-    from coupling.foam_io import read_internal_field
+    import coupling.runs.coupled_driver as drv
+    from coupling.foam.fields import read_internal_field
 
     real = drv.momentum_exchange
     calls = []
@@ -287,8 +287,8 @@ def test_courant_explosion_in_the_solver_stops_at_the_first_bad_step(tmp_path, m
 
 
 def test_nan_in_a_received_field_names_step_field_and_cell(tmp_path, monkeypatch, reference):
-    import coupling.coupled_driver as drv
-    from coupling.exchange import ExchangeChannel
+    import coupling.runs.coupled_driver as drv
+    from coupling.foam.exchange import ExchangeChannel
 
     real = ExchangeChannel.read_step
 
@@ -316,8 +316,8 @@ def test_nan_in_a_received_field_names_step_field_and_cell(tmp_path, monkeypatch
 
 
 def test_nan_inside_the_solver_is_a_clear_error(tmp_path, monkeypatch):
-    import coupling.coupled_driver as drv
-    from coupling.errors import FoamAppError
+    import coupling.runs.coupled_driver as drv
+    from coupling.foam.errors import FoamAppError
 
     real = drv.momentum_exchange
     calls = []
@@ -348,7 +348,7 @@ def test_nan_inside_the_solver_is_a_clear_error(tmp_path, monkeypatch):
 def test_remove_on_leave_keeps_the_void_fraction_of_the_bodies_in_the_domain(
     tmp_path, monkeypatch, solver_built
 ):
-    from coupling.exchange import ExchangeChannel
+    from coupling.foam.exchange import ExchangeChannel
 
     bodies = [
         {"position": [0.1, 0.05, 0.12], "diameter": 0.005},

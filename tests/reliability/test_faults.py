@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.checkpoint import (
+from coupling.runs.checkpoint import (
     CHECKPOINT,
     PREVIOUS,
     CheckpointError,
@@ -30,9 +30,9 @@ from coupling.checkpoint import (
     restore_simulation,
     save_checkpoint,
 )
-from coupling.config import load_scene
-from coupling.dem_driver import DemRun
-from coupling.toml_write import dumps_toml
+from coupling.runs.dem_driver import DemRun
+from coupling.scene.schema import load_scene
+from coupling.scene.toml_write import dumps_toml
 from dem.output import read_particle_file
 from dem.simulation import ParticleFault
 
@@ -108,7 +108,7 @@ def _sim(scene_path):
 
 def _cli(*args, **kwargs):
     return subprocess.Popen(
-        [sys.executable, "-m", "coupling.cli", *map(str, args)],
+        [sys.executable, "-m", "coupling.runs.cli", *map(str, args)],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

@@ -2,7 +2,7 @@
 traceback is refused up front: exit 2, one ``gravelfoam: error:`` line naming the key, its
 value and the limit, and no output folder (issue 15, cases 1, 3, 4 and 6).
 
-Every probe runs the command line in-process (:func:`coupling.cli.main`), so a traceback would
+Every probe runs the command line in-process (:func:`coupling.runs.cli.main`), so a traceback would
 be an exception here; the refusals happen in the drivers' constructors, before any computing,
 so none needs OpenFOAM. Memory limits are probed on a stand-in machine of 64 GB (the real
 one's memory is read with ``os.sysconf``: :func:`test_the_memory_limit_is_this_machines`), so
@@ -20,10 +20,10 @@ from pathlib import Path
 
 import pytest
 
-import coupling.run_budget as run_budget
-from coupling.cli import main
-from coupling.config import load_scene, scene_to_dict
-from coupling.toml_write import dumps_toml
+import coupling.scene.budget as run_budget
+from coupling.runs.cli import main
+from coupling.scene.schema import load_scene, scene_to_dict
+from coupling.scene.toml_write import dumps_toml
 
 DEM = {
     "name": "late",
@@ -165,7 +165,7 @@ def test_cell_size_that_does_not_divide_the_domain_names_the_nearest_that_do(
 
 
 def test_a_dividing_cell_size_is_accepted_and_the_mesh_is_exact(tmp_path):
-    from coupling.coupled_driver import CoupledRun
+    from coupling.runs.coupled_driver import CoupledRun
 
     edits = {"domain.upper": [0.3, 0.2, 0.3], "coupled.cell_size": 0.05,
              "fluid_properties.water_level": 0.1}  # fmt: skip
@@ -187,7 +187,7 @@ def test_a_mesh_beyond_this_machines_memory_is_refused(tmp_path, capsys, machine
 
 
 def test_the_memory_limit_is_this_machines(tmp_path, monkeypatch):
-    from coupling.coupled_driver import CoupledRun
+    from coupling.runs.coupled_driver import CoupledRun
 
     real = run_budget.machine_memory()
     page = os.sysconf("SC_PAGE_SIZE")
@@ -306,8 +306,8 @@ def test_the_estimate_is_the_first_progress_line_of_an_accepted_run(tmp_path, ca
 
 
 def test_the_body_count_estimate_is_the_packers(tmp_path):
-    from coupling.dem_driver import DemRun
-    from coupling.scene_build import packing_of
+    from coupling.runs.dem_driver import DemRun
+    from coupling.scene.build import packing_of
     from dem.packing import RainPacker
 
     generated = dict(GENERATED, diameters=[0.02, 0.04], volume_fractions=[0.3, 0.7],

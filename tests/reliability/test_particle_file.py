@@ -25,7 +25,7 @@ import h5py
 import numpy as np
 import pytest
 
-from coupling.cli import main
+from coupling.runs.cli import main
 from dem.h5check import lookup3, read_superblock
 from dem.output import ParticleFileWriter, read_particle_file
 from postprocess.runfile import RunFile
@@ -73,7 +73,7 @@ def _post_process(folder, timeout=60):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     start = time.monotonic()
     proc = subprocess.run(
-        [sys.executable, "-m", "coupling.cli", "post", str(folder)],
+        [sys.executable, "-m", "coupling.runs.cli", "post", str(folder)],
         capture_output=True,
         text=True,
         timeout=timeout,

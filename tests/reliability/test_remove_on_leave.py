@@ -18,10 +18,10 @@ import signal
 import numpy as np
 import pytest
 
-from coupling.checkpoint import load_checkpoint
-from coupling.config import load_scene
-from coupling.dem_driver import DemRun, DomainLeft, RunInterrupted
-from coupling.toml_write import dumps_toml
+from coupling.runs.checkpoint import load_checkpoint
+from coupling.runs.dem_driver import DemRun, DomainLeft, RunInterrupted
+from coupling.scene.schema import load_scene
+from coupling.scene.toml_write import dumps_toml
 from dem.output import read_particle_file
 
 

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import pytest
 
-from coupling.cli import main
-from coupling.run_folder import MARKER
-from coupling.toml_write import dumps_toml
+from coupling.runs.cli import main
+from coupling.runs.run_folder import MARKER
+from coupling.scene.toml_write import dumps_toml
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -124,7 +124,7 @@ def test_a_corrupt_marker_through_the_command_line_is_one_line_without_traceback
     before = _tree(out)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.run(
-        [sys.executable, "-m", "coupling.cli", "run", str(finished_run[0]), "--out", str(out)],
+        [sys.executable, "-m", "coupling.runs.cli", "run", str(finished_run[0]), "--out", str(out)],
         capture_output=True,
         text=True,
         timeout=120,

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from coupling.cli import main
-from coupling.run_folder import MARKER, RunFolder, RunFolderError
-from coupling.toml_write import dumps_toml
+from coupling.runs.cli import main
+from coupling.runs.run_folder import MARKER, RunFolder, RunFolderError
+from coupling.scene.toml_write import dumps_toml
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -132,7 +132,7 @@ def test_a_held_lock_refuses_a_second_writer(tmp_path, capsys):
 def test_two_runs_at_once_the_second_is_refused_and_the_first_finishes(tmp_path):
     # long enough that the first run is still going when the second starts (~1 s later)
     scene, out = _scene(tmp_path, end=20.0), tmp_path / "out"
-    argv = [sys.executable, "-m", "coupling.cli", "run", str(scene), "--out", str(out)]
+    argv = [sys.executable, "-m", "coupling.runs.cli", "run", str(scene), "--out", str(out)]
     first = subprocess.Popen(argv, cwd=ROOT, stderr=subprocess.PIPE, text=True,
                              start_new_session=True)  # fmt: skip
     try:

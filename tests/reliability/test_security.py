@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from coupling.cli import main
-from coupling.toml_write import dumps_toml
+from coupling.runs.cli import main
+from coupling.scene.toml_write import dumps_toml
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("dem", "coupling", "postprocess", "bench")

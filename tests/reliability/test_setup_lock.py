@@ -1,6 +1,8 @@
-"""Two set-ups at once (``python -m coupling.foam_setup`` from two makes): one waits for the other.
+"""Two set-ups at once (``python -m coupling.foam.install`` from two makes): one waits for
+the other.
 
-The children run the real :func:`coupling.foam_setup.main` and :func:`~coupling.foam_setup.setup`
+The children run the real :func:`coupling.foam.install.main` and
+:func:`~coupling.foam.install.setup`
 (the lock included) in a scratch build folder, with the OpenFOAM steps replaced by one light
 step that takes a while, counts its runs and writes its stamp only once it has completed, like
 the real steps. Nothing of the real ``build/`` folder is touched.
@@ -22,7 +24,7 @@ _CHILD = textwrap.dedent(
     """
     import os, sys, time
     from pathlib import Path
-    from coupling import foam_setup as fs
+    from coupling.foam import install as fs
 
     build, seconds = Path(sys.argv[1]), float(sys.argv[2])
     build.mkdir(parents=True, exist_ok=True)

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from coupling.cli import main
-from coupling.config import SceneError, load_scene, scene_to_dict, write_resolved_scene
-from coupling.scene_build import contact_material, shape_set, time_step, walls_of
-from coupling.toml_write import dumps_toml
+from coupling.runs.cli import main
+from coupling.scene.build import contact_material, shape_set, time_step, walls_of
+from coupling.scene.schema import SceneError, load_scene, scene_to_dict, write_resolved_scene
+from coupling.scene.toml_write import dumps_toml
 
 FILE = "wall_material.toml"
 FLOOR = {"name": "floor", "kind": "plane", "point": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0]}

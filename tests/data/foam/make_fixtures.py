@@ -19,7 +19,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from coupling.foam_runner import decompose, run_app
+from coupling.foam.runner import decompose, run_app
 
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "tiny_case_src"

@@ -2,11 +2,11 @@
 
 Before anything is written, the constructor checks what the run needs (the DEM step, the
 fluid case's ranges, the mesh's memory on this machine, the number of steps,
-:mod:`coupling.run_budget`) and the coupling's stability with the scene's own numbers
+:mod:`coupling.scene.budget`) and the coupling's stability with the scene's own numbers
 (:meth:`CoupledRun.preflight`: the Courant number with the bodies' initial speeds and
 terminal velocity, the dense-bed feedback with the packing's solid fraction guess, or, for
 explicit bodies, with the void-fraction map of the bodies as given); a scene that fails is a
-:class:`coupling.config.SceneError` (``gravelfoam`` exit 2) and no folder is made.
+:class:`coupling.scene.schema.SceneError` (``gravelfoam`` exit 2) and no folder is made.
 
 Steps of :meth:`CoupledRun.run`:
 
@@ -19,13 +19,13 @@ Steps of :meth:`CoupledRun.run`:
    with ``couplingProperties`` mode ``exchange``, the exchange folder ``<out>/fluid/exchange``,
    fields in binary, time folders every ``time.output_interval`` (asked for by the DEM) and
    ``case.foam`` for ParaView;
-3. check the coupling (:mod:`coupling.coupling_checks`: warnings and refused scenes);
-4. start demInterFoam once (:class:`coupling.foam_runner.LongRunningSolver`) and step:
+3. check the coupling (:mod:`coupling.physics.checks`: warnings and refused scenes);
+4. start demInterFoam once (:class:`coupling.foam.runner.LongRunningSolver`) and step:
 
    macro step ``dt_m = fluid_dt * fluid_steps_per_macro`` = ``m`` DEM steps (the DEM step is
    lowered to ``dt_m / m``). For each n: read the fluid fields of ``t_n`` (U, gradp,
    alpha.water); map them to the bodies with the void-fraction map of the bodies at ``t_n``
-   (:class:`coupling.void_fraction.CellMap`, whose gather is the transpose of its scatter);
+   (:class:`coupling.physics.void_fraction.CellMap`, whose gather is the transpose of its scatter);
    per body the drag law's ``beta`` (density and viscosity mixed by alpha.water) and the
    pressure-gradient force ``-V grad p`` (buoyancy), handed to the DEM, which integrates
    ``beta (u_n - v)`` implicitly in every sub-step (beta fixed over the macro step, the
@@ -42,7 +42,7 @@ Checkpoints, resume, faults:
 
 * with ``run.checkpoint_interval > 0`` a checkpoint is taken at the first output frame at or
   past each multiple of the interval and at the end: ``checkpoint.npz``
-  (:mod:`coupling.checkpoint`: the DEM state with contact history, and in its meta data the
+  (:mod:`coupling.runs.checkpoint`: the DEM state with contact history, and in its meta data the
   scene, the macro step n and the fluid time folder). The DEM asks the solver for a time
   folder at every output time (``"write": true`` in the ``to_fluid`` header); the solver
   writes it, with ``uniform/demExchange`` (step, exact time and time step), before its
@@ -56,8 +56,8 @@ Checkpoints, resume, faults:
   the restarted fluid starts from the same bits.
 * SIGINT/SIGTERM: at the start of the next macro step the solver gets ``"stop"`` (it writes
   its time folder and exits 0), a final checkpoint is written, the marker says
-  ``"interrupted"`` and :class:`coupling.dem_driver.RunInterrupted` is raised.
-* the solver dying (killed, crashed) or not answering: :class:`coupling.errors.FoamAppError`
+  ``"interrupted"`` and :class:`coupling.runs.dem_driver.RunInterrupted` is raised.
+* the solver dying (killed, crashed) or not answering: :class:`coupling.foam.errors.FoamAppError`
   naming demInterFoam, its exit status and log tail, and the last checkpoint kept; the
   fields it sends are checked every step: a non-finite value or a speed above
   ``run.max_speed`` raises :class:`FluidDiverged` naming the step, time, field and cell (the
@@ -86,8 +86,8 @@ coefficients its step's message carries, so that a resumed run sends the same me
 modes keep Newton's third law for what is sent, checkpoint at the same points and resume bit
 for bit. The fluid runs on one
 rank (``coupled.n_procs > 1``: a warning). Resolved
-mode (:mod:`coupling.resolved_forces`) sends the unfloored solid fraction of the ``"exact"``
-map of the bodies grown by :data:`coupling.resolved_forces.SURFACE_SHIFT` cells, their rigid
+mode (:mod:`coupling.physics.resolved_forces`) sends the unfloored solid fraction of the ``"exact"``
+map of the bodies grown by :data:`coupling.physics.resolved_forces.SURFACE_SHIFT` cells, their rigid
 velocity and ``Ksl = 0``; the force on a body is the solver's direct-forcing reaction
 (``solidForcing``) gathered over it, plus the inside fluid's momentum change and buoyancy;
 the torque is the same integral of the lever arm times the forcing, plus the inside fluid's
@@ -110,24 +110,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupling.checkpoint import (
-    bodies_from_checkpoint,
-    checkpoint_to_resume,
-    restore_simulation,
-    save_checkpoint,
-)
-from coupling.config import SceneError, scene_to_dict, write_resolved_scene
-from coupling.coupling_checks import (
-    CouplingStabilityError,
-    check_coupling,
-    report_findings,
-    terminal_velocity,
-)
-from coupling.dem_driver import DemRun, RunInterrupted
-from coupling.drag import CoupledFluidForces, momentum_exchange
-from coupling.errors import ExchangePeerDied, ExchangeTimeout, FoamAppError, FoamError
-from coupling.exchange import dem_endpoints
-from coupling.foam_case import (
+from coupling.foam.case import (
     CaseParameterError,
     CouplingSettings,
     FluidProperties,
@@ -138,20 +121,37 @@ from coupling.foam_case import (
     generate_case,
     time_directories,
 )
-from coupling.foam_io import read_n_cells, write_internal_field
-from coupling.foam_runner import LongRunningSolver
-from coupling.progress import Progress
-from coupling.resolved_forces import ResolvedForces
-from coupling.run_budget import check_run
-from coupling.run_folder import RunFolder, RunFolderError
-from coupling.toml_write import dumps_toml
-from coupling.void_fraction import (
+from coupling.foam.errors import ExchangePeerDied, ExchangeTimeout, FoamAppError, FoamError
+from coupling.foam.exchange import dem_endpoints
+from coupling.foam.fields import read_n_cells, write_internal_field
+from coupling.foam.runner import LongRunningSolver
+from coupling.physics.checks import (
+    CouplingStabilityError,
+    check_coupling,
+    report_findings,
+    terminal_velocity,
+)
+from coupling.physics.drag import CoupledFluidForces, momentum_exchange
+from coupling.physics.resolved_forces import ResolvedForces
+from coupling.physics.void_fraction import (
     EpsFloorResult,
     UniformGrid,
     VoidFraction,
     apply_eps_floor,
     body_volumes,
 )
+from coupling.runs.checkpoint import (
+    bodies_from_checkpoint,
+    checkpoint_to_resume,
+    restore_simulation,
+    save_checkpoint,
+)
+from coupling.runs.dem_driver import DemRun, RunInterrupted
+from coupling.runs.progress import Progress
+from coupling.runs.run_folder import RunFolder, RunFolderError
+from coupling.scene.budget import check_run
+from coupling.scene.schema import SceneError, scene_to_dict, write_resolved_scene
+from coupling.scene.toml_write import dumps_toml
 from dem.output import ParticleFileWriter, export_paraview, read_particle_file
 
 #: Folder of the OpenFOAM case inside the run folder.
@@ -251,7 +251,7 @@ class CoupledRun:
 
     Parameters
     ----------
-    scene : coupling.config.Scene
+    scene : coupling.scene.schema.Scene
     out_dir : str or Path
         Run folder (the fluid case goes to ``out_dir/fluid``).
     overwrite : bool
@@ -331,7 +331,7 @@ class CoupledRun:
         self._ck_index = 0
         self._pending = None  # macro step whose checkpoint waits for the fluid's fields
         self._case_dir = self._scene_text = None
-        #: bodies, steps, cells and memory (:func:`coupling.run_budget.check_run`)
+        #: bodies, steps, cells and memory (:func:`coupling.scene.budget.check_run`)
         self.estimate = None
         self.preflight()
 
@@ -346,7 +346,7 @@ class CoupledRun:
 
     # ------------------------------------------------------------------ fluid case
     def fluid_case(self):
-        """The :class:`coupling.foam_case.SlopeCase` of this scene (fluid coordinates)."""
+        """The :class:`coupling.foam.case.SlopeCase` of this scene (fluid coordinates)."""
         s, c, fp = self.scene, self.cfg, self.scene.fluid_properties
         lo, ext = np.asarray(s.domain.lower), np.asarray(s.domain.extent)
         return SlopeCase(
@@ -377,7 +377,7 @@ class CoupledRun:
             ),
             # resolved mode solves the momentum predictor: without it the viscous coupling
             # of the forced cells is not converged in 3 correctors (the settling sphere fell
-            # 9 % slower at 8 cells per d; coupling.resolved_forces)
+            # 9 % slower at 8 cells per d; coupling.physics.resolved_forces)
             numerics=Numerics(momentum_predictor=c.mode == "resolved"),
             coupling=CouplingSettings(
                 mode="exchange",
@@ -410,7 +410,7 @@ class CoupledRun:
         return min(s.run.max_speed, max(min(w, fall), v0))
 
     def _findings(self, diameter, velocity, eps_bed):
-        """The coupling checks (:func:`coupling.coupling_checks.check_coupling`) for bodies
+        """The coupling checks (:func:`coupling.physics.checks.check_coupling`) for bodies
         of these diameters (m) and velocities (m/s) and a bed of fluid fraction ``eps_bed``
         (floored at ``coupled.eps_min``)."""
         s, fp = self.scene, self.scene.fluid_properties
@@ -434,9 +434,9 @@ class CoupledRun:
     def preflight(self):
         """Refuse, before anything is written, a scene this run cannot carry out.
 
-        In order: the run's size (:func:`coupling.run_budget.check_run` with the coupled DEM
+        In order: the run's size (:func:`coupling.scene.budget.check_run` with the coupled DEM
         step and the fluid mesh: steps, memory of this machine), the fluid case's ranges
-        (:class:`coupling.foam_case.SlopeCase`), then the coupling's stability with the
+        (:class:`coupling.foam.case.SlopeCase`), then the coupling's stability with the
         scene's own numbers: first with the packing's solid fraction guess (generated) or a
         dilute bed (explicit), then, for explicit bodies in unresolved mode, with the fluid
         fraction of their void-fraction map on the mesh the run will have (what
@@ -444,9 +444,9 @@ class CoupledRun:
 
         Raises
         ------
-        coupling.config.SceneError
+        coupling.scene.schema.SceneError
             Naming the scene key, its value and the limit
-            (:class:`coupling.coupling_checks.CouplingStabilityError` for the stability).
+            (:class:`coupling.physics.checks.CouplingStabilityError` for the stability).
         """
         s, c = self.scene, self.cfg
         counts = tuple(cell_count(e, c.cell_size) for e in s.domain.extent)
@@ -541,7 +541,7 @@ class CoupledRun:
         ------
         RunInterrupted
             After SIGINT/SIGTERM, once the solver stopped and the final checkpoint is written.
-        coupling.errors.FoamAppError
+        coupling.foam.errors.FoamAppError
             The solver died, failed or stopped answering (the last checkpoint is kept).
         FluidDiverged
             The fluid fields of a step are not finite or too fast.

@@ -1,6 +1,6 @@
 """Idempotent set-up of OpenFOAM v1912 and the coupled solver ``demInterFoam``.
 
-``python -m coupling.foam_setup`` (called by ``make openfoam``) does, step by step and only
+``python -m coupling.foam.install`` (called by ``make openfoam``) does, step by step and only
 what is missing:
 
 1. ``openfoam``: install Debian's ``openfoam`` package when ``/usr/bin/interFoam`` or
@@ -56,7 +56,7 @@ from pathlib import Path
 
 from dem.atomic_write import write_text_atomic
 
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
 SOLVER_NAME = "demInterFoam"
 SOLVER_TEMPLATE_DIR = PROJECT_ROOT / "foamcase_templates" / "solver" / SOLVER_NAME
 BUILD_DIR = PROJECT_ROOT / "build"
@@ -83,11 +83,11 @@ class FoamSetupError(RuntimeError):
     """OpenFOAM or the coupled solver is missing or could not be set up.
 
     The message names the failed step, quotes the tail of its log, and says to run
-    ``make openfoam`` (which calls ``python -m coupling.foam_setup``).
+    ``make openfoam`` (which calls ``python -m coupling.foam.install``).
     """
 
     def __init__(self, message: str):
-        super().__init__(f"{message}\nRun `make openfoam` (python -m coupling.foam_setup).")
+        super().__init__(f"{message}\nRun `make openfoam` (python -m coupling.foam.install).")
 
 
 @dataclass(frozen=True)
@@ -392,7 +392,7 @@ def ensure_deb_src(pkg: InstalledPackage, quiet: bool = False) -> None:
     signed_by = _signed_by_for(uri)
     if signed_by:
         stanza.append(f"Signed-By: {signed_by}")
-    text = "# written by gravelfoam coupling/foam_setup.py\n" + "\n".join(stanza) + "\n"
+    text = "# written by gravelfoam coupling/foam/install.py\n" + "\n".join(stanza) + "\n"
     if not _is_root():
         raise FoamSetupError(
             "step 'source': apt has no deb-src entry for the installed openfoam; as root write "
@@ -706,7 +706,7 @@ def _setup_steps(quiet: bool) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Command-line entry point: ``python -m coupling.foam_setup [--quiet]``."""
+    """Command-line entry point: ``python -m coupling.foam.install [--quiet]``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
     args = parser.parse_args(argv)

@@ -3,7 +3,7 @@
 :func:`estimate_run` counts the bodies and member spheres a scene will have (for a generated
 block: the packer's own set arithmetic, in floating point, without building a set), the DEM
 steps, the fluid cells and the memory of all of them; :func:`check_run` refuses, with a
-:class:`coupling.config.SceneError`, a run that cannot finish: more than :data:`MAX_STEPS`
+:class:`coupling.scene.schema.SceneError`, a run that cannot finish: more than :data:`MAX_STEPS`
 DEM steps, or more memory than :func:`memory_limit` allows on this machine. The drivers call
 it in their constructors, so a refused scene leaves no output folder behind; an accepted run
 writes :meth:`RunEstimate.describe` as its first progress line (and into ``run.log``).
@@ -44,7 +44,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from coupling.config import SceneError, nearest_fitting_cell_sizes
+from coupling.scene.schema import SceneError, nearest_fitting_cell_sizes
 
 #: Share of this machine's memory one run may plan to use.
 MEMORY_SHARE = 0.8
@@ -277,8 +277,8 @@ def estimate_run(
 
     Parameters
     ----------
-    scene : coupling.config.Scene
-    shapes : coupling.scene_build.ShapeSet
+    scene : coupling.scene.schema.Scene
+    shapes : coupling.scene.build.ShapeSet
         The scene's shape templates.
     dt : float
         The DEM step the run takes, s.
@@ -395,7 +395,7 @@ def check_run(
 
     Raises
     ------
-    coupling.config.SceneError
+    coupling.scene.schema.SceneError
         More than :data:`MAX_STEPS` DEM steps, more memory than
         :attr:`MachineMemory.limit`, or a periodic width below twice the neighbour cut-off;
         the message names the key, its value and the limit.

@@ -9,15 +9,15 @@ Per body, each DEM step or every ``every`` steps (:meth:`QuiescentFluid.apply`):
   through its sphere centre, so a member's buoyancy exerts the torque ``(x_s - X_b) x F_s``
   about the body's centre (zero for a single sphere). Clump members are scaled by
   clump volume / sum of member volumes (overlaps counted once);
-* drag against still fluid, ``beta (0 - v)``, from the chosen law of :mod:`coupling.drag`,
+* drag against still fluid, ``beta (0 - v)``, from the chosen law of :mod:`coupling.physics.drag`,
   with density and viscosity mixed by the submerged volume fraction (a particle above the
   surface feels air) and the fluid fraction either 1 (``eps="one"``, default: isolated
   particles) or a cheap local estimate (``eps="local"``: the solid fraction of a coarse
   grid of cells of edge ``eps_cell`` (default 4 d_max) over the DEM domain, smoothed by the
-  cell-integrated biweight kernel of :mod:`coupling.void_fraction` with width 2 cells and
+  cell-integrated biweight kernel of :mod:`coupling.physics.void_fraction` with width 2 cells and
   read back with the same map, floored at ``eps_min``);
 * optional added mass ``m_a = C_a rho V`` (rho the mixture density the body sees), folded
-  implicitly into the loads by :func:`coupling.drag.added_mass_loads` (contact forces still
+  implicitly into the loads by :func:`coupling.physics.drag.added_mass_loads` (contact forces still
   act on the bare mass).
 
 The loads go through ``Simulation.set_fluid_loads`` in user order; beta is integrated
@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coupling.drag import added_mass_loads, drag_beta, mixture_properties
+from coupling.physics.drag import added_mass_loads, drag_beta, mixture_properties
 
 
 def submerged_cap_volume(z, radius, level):
@@ -62,7 +62,7 @@ class QuiescentFluid:
     air_density, air_viscosity : float
         Air, kg/m^3 and Pa s.
     drag_law : str
-        One of :data:`coupling.drag.DRAG_LAWS`.
+        One of :data:`coupling.physics.drag.DRAG_LAWS`.
     added_mass : float
         Added-mass coefficient C_a (0 = off).
     eps : str
@@ -191,7 +191,7 @@ class QuiescentFluid:
 
     # ----------------------------------------------------------------- local eps
     def _eps(self, sim, volume):
-        from coupling.void_fraction import UniformGrid, VoidFraction
+        from coupling.physics.void_fraction import UniformGrid, VoidFraction
 
         if self._grid is None:
             h = self.eps_cell or 4.0 * float(sim.bodies.diameter.max())

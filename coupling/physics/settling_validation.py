@@ -5,7 +5,7 @@ liquid 1000 kg/m^3 and 0.25 Pa s, closed box 6 d x 6 d x 9 d, no free surface) i
 from rest 2 d below the lid and falls about 4 d in 0.4 s (Re 5.8 unbounded, 4.4 in the
 box). :func:`settling_scene` rescales the scene to ``n`` cells per diameter with the fluid
 step at a fixed particle Courant number; :func:`reference` is the Schiller-Naumann terminal
-velocity times the square-box wall factor (:mod:`coupling.wall_factor`); :func:`plateau`
+velocity times the square-box wall factor (:mod:`coupling.physics.wall_factor`); :func:`plateau`
 measures the terminal velocity from the particle file as the mean speed over a late time
 window (from the positions at its ends) and how much the speed still changes across it.
 Used by ``tests/coupling/test_validation_resolved_settling.py`` and
@@ -20,12 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from coupling.config import scene_from_dict
-from coupling.wall_factor import settling_reference
+from coupling.physics.wall_factor import settling_reference
+from coupling.scene.schema import scene_from_dict
 
 #: The scene file of the case (8 cells per diameter as written).
 SCENE_PATH = (
-    Path(__file__).resolve().parents[1] / "scenes" / "examples" / "resolved_settling_sphere.toml"
+    Path(__file__).resolve().parents[2] / "scenes" / "examples" / "resolved_settling_sphere.toml"
 )
 #: Particle Courant number ``w_ref dt / h`` of the fluid step (0.35, the unbounded speed's
 #: Courant number below the coupling check's 0.5; between 0.2 and 0.4 the terminal velocity
@@ -57,7 +57,7 @@ def settling_scene(cells_per_d, end=None, courant=COURANT, path=SCENE_PATH):
 
     Returns
     -------
-    coupling.config.Scene
+    coupling.scene.schema.Scene
     """
     data = tomllib.loads(Path(path).read_text())
     d = _diameter(data)
@@ -71,7 +71,7 @@ def settling_scene(cells_per_d, end=None, courant=COURANT, path=SCENE_PATH):
 
 
 def reference(scene):
-    """:class:`coupling.wall_factor.SettlingReference` of the scene's sphere and box."""
+    """:class:`coupling.physics.wall_factor.SettlingReference` of the scene's sphere and box."""
     fp = scene.fluid_properties
     ext = np.asarray(scene.domain.extent, dtype=np.float64)
     side = float(min(ext[0], ext[1]))

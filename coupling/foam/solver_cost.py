@@ -12,8 +12,8 @@ import math
 import re
 from pathlib import Path
 
-from coupling.foam_case import CouplingSettings, RunControl, SlopeCase, generate_case
-from coupling.foam_runner import run_app
+from coupling.foam.case import CouplingSettings, RunControl, SlopeCase, generate_case
+from coupling.foam.runner import run_app
 
 #: Fixed fluid time step of the measurement, s (the paper's Table 1).
 COST_DT = 5e-4

@@ -2,7 +2,7 @@
 
 A fluid-only scene runs OpenFOAM alone, with no particles: ``gravelfoam foam SCENE --out DIR``
 (or ``gravelfoam run``, which recognises it) generates the case from
-``foamcase_templates/`` and runs it (:mod:`coupling.foam_run`). The file is::
+``foamcase_templates/`` and runs it (:mod:`coupling.foam.fluid_only`). The file is::
 
     kind = "fluid"                     # optional marker; the [foam_case] table is what counts
     name = "foam_dambreak"             # [A-Za-z0-9_-]{1,64}
@@ -18,18 +18,18 @@ A fluid-only scene runs OpenFOAM alone, with no particles: ``gravelfoam foam SCE
     [foam_case.run]                    # solver, end_time, delta_t, write_interval,
                                        # adjust_time_step, max_co, max_alpha_co, max_delta_t,
                                        # write_format, write_precision, n_procs, turbulence
-    [foam_case.numerics]               # the fields of coupling.foam_case.Numerics
+    [foam_case.numerics]               # the fields of coupling.foam.case.Numerics
     [foam_case.coupling]               # mode = none | static, resolved, eps_min,
                                        # direct_forcing_factor
 
-The keys are the attributes of :class:`coupling.foam_case.SlopeCase`,
-:class:`~coupling.foam_case.ColumnCase`, :class:`~coupling.foam_case.DamBreakCase` and their
+The keys are the attributes of :class:`coupling.foam.case.SlopeCase`,
+:class:`~coupling.foam.case.ColumnCase`, :class:`~coupling.foam.case.DamBreakCase` and their
 settings classes, with the same defaults and ranges (SI units); a missing key takes the
 dataclass default, except ``cell_size``, which is required (the slope's default geometry at
 a guessed cell size could be a mesh of millions of cells). The parsed scene is a frozen
 :class:`FoamScene` holding the validated case dataclass.
 
-Errors are :class:`coupling.config.SceneError`, in the style of DEM scenes (the same
+Errors are :class:`coupling.scene.schema.SceneError`, in the style of DEM scenes (the same
 ``_Table`` helpers): the file, the key path (``foam_case.run.max_co``), the value and the
 allowed range or choices; unknown keys get a did-you-mean. Checking stops at the first
 problem. Decisions written down here:
@@ -45,13 +45,13 @@ problem. Decisions written down here:
   the nearest cell sizes that fit.
 * **Keys that would do nothing are errors**, so a mistake is not silent: the slope's ``top``
   and ``water_depth`` only apply with / without a free surface as documented in
-  :class:`~coupling.foam_case.SlopeCase`; the column's ``inlet_velocity`` needs
+  :class:`~coupling.foam.case.SlopeCase`; the column's ``inlet_velocity`` needs
   ``bottom = "inlet"``, ``outlet_pressure`` a top ``"outlet"`` or ``"atmosphere"``,
   ``water_depth`` a free surface; ``[foam_case.block]`` needs ``coupling.mode = "static"``.
 * **Solver.** ``coupling.mode = "static"`` (porous block: alphaSolid, Ksl read once) and
   ``coupling.resolved`` need ``run.solver = "demInterFoam"``; the stock ``interFoam``
   ignores ``couplingProperties``. ``mode = "exchange"`` is not offered: it needs a DEM peer
-  (coupled scenes, :mod:`coupling.config`).
+  (coupled scenes, :mod:`coupling.scene.schema`).
 * **Run control.** ``delta_t`` and ``write_interval`` may not exceed ``end_time``, and
   ``end_time`` must be a whole number of write intervals (so the final state is written);
   with ``adjust_time_step = false`` the write interval must be a whole number of steps.
@@ -72,15 +72,7 @@ from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 
-from coupling.config import (
-    _NAME_PATTERN,
-    _REQUIRED,
-    RESOLVED_SCENE_NAME,
-    SceneError,
-    _num,
-    _Table,
-)
-from coupling.foam_case import (
+from coupling.foam.case import (
     CaseParameterError,
     ColumnCase,
     CouplingSettings,
@@ -91,7 +83,15 @@ from coupling.foam_case import (
     SlopeCase,
     SolidBlock,
 )
-from coupling.toml_write import dumps_toml, write_text_atomic
+from coupling.scene.schema import (
+    _NAME_PATTERN,
+    _REQUIRED,
+    RESOLVED_SCENE_NAME,
+    SceneError,
+    _num,
+    _Table,
+)
+from coupling.scene.toml_write import dumps_toml, write_text_atomic
 
 __all__ = [
     "FoamScene",
@@ -708,7 +708,7 @@ def foam_scene_to_dict(scene: FoamScene) -> dict:
     Returns
     -------
     dict
-        Nested data that :func:`coupling.toml_write.dumps_toml` writes and
+        Nested data that :func:`coupling.scene.toml_write.dumps_toml` writes and
         :func:`foam_scene_from_dict` reads back to an equal scene (``None`` = key left out).
     """
     case = scene.case

@@ -1,4 +1,4 @@
-"""Turn a checked :class:`coupling.config.Scene` into DEM objects (material, walls, shapes,
+"""Turn a checked :class:`coupling.scene.schema.Scene` into DEM objects (material, walls, shapes,
 bodies, time step), before any computing.
 
 Decisions: the automatic impact velocity for the Hertz criterion is the free-fall speed over
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coupling.config import SceneError
+from coupling.scene.schema import SceneError
 from dem.material import ContactMaterial, safe_time_step
 from dem.shapes import SHAPE_NAMES, make_template
 from dem.walls import Wall
@@ -106,7 +106,7 @@ def time_step(scene, shapes, min_diameter):
 
     Parameters
     ----------
-    scene : coupling.config.Scene
+    scene : coupling.scene.schema.Scene
     shapes : ShapeSet
     min_diameter : float
         Smallest body diameter, m.

@@ -253,12 +253,12 @@ def checkpoint_to_resume(folder, scene_text, scene_path):
 
     Raises
     ------
-    coupling.run_folder.RunFolderError
+    coupling.runs.run_folder.RunFolderError
         No complete checkpoint, one written for another scene, or a ``particles.h5`` that
         cannot be continued (truncated, foreign, no frame: :func:`dem.output.check_particle_file`,
         which changes nothing).
     """
-    from coupling.run_folder import RunFolderError
+    from coupling.runs.run_folder import RunFolderError
     from dem.output import ParticleFileError, check_particle_file
 
     found = latest_checkpoint(folder)

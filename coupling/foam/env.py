@@ -30,7 +30,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from coupling.errors import FoamNotInstalledError
+from coupling.foam.errors import FoamNotInstalledError
 
 #: Installation folder of the Debian OpenFOAM package (its ``etc`` lives below).
 OPENFOAM_PROJECT_DIR = Path("/usr/share/openfoam")
@@ -52,7 +52,7 @@ _INSTALL_HINT = "run `make openfoam`"
 
 def project_root() -> Path:
     """Return the root folder of the gravelfoam checkout (the folder holding ``coupling``)."""
-    return Path(__file__).resolve().parents[1]
+    return Path(__file__).resolve().parents[2]
 
 
 def foam_build_dir() -> Path:

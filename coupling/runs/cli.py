@@ -13,7 +13,7 @@
     is checked (names distinct, each run set up as far as it can be without writing) before
     the first one runs.
 ``gravelfoam foam SCENE.toml --out DIR [--overwrite | --resume]``
-    Generate and run a fluid-only OpenFOAM scene (``[foam_case]``, :mod:`coupling.foam_scene`)
+    Generate and run a fluid-only OpenFOAM scene (``[foam_case]``, :mod:`coupling.foam.scene`)
     in DIR/fluid: blockMesh, setFields, (decomposePar,) the solver with progress,
     (reconstructPar). ``gravelfoam run`` hands a fluid-only scene to the same code. An
     OpenFOAM application that fails exits with status 1, naming it and quoting its log.
@@ -33,10 +33,10 @@ import errno
 import sys
 from pathlib import Path
 
-from coupling.config import SceneError, load_scene
-from coupling.errors import FoamNotInstalledError
-from coupling.foam_scene import is_foam_scene, load_foam_scene
-from coupling.run_folder import RunFolderError
+from coupling.foam.errors import FoamNotInstalledError
+from coupling.foam.scene import is_foam_scene, load_foam_scene
+from coupling.runs.run_folder import RunFolderError
+from coupling.scene.schema import SceneError, load_scene
 
 #: The scene a run folder holds (``gravelfoam run DIR --resume``).
 RESOLVED_SCENE = "scene.resolved.toml"
@@ -46,10 +46,10 @@ def _make_run(scene, out_dir, overwrite, resume=False):
     """The driver of a loaded scene; its constructor checks the run (steps, memory, the
     coupled case and stability) before anything is written."""
     if scene.fluid == "coupled":
-        from coupling.coupled_driver import CoupledRun
+        from coupling.runs.coupled_driver import CoupledRun
 
         return CoupledRun(scene, out_dir, overwrite=overwrite, resume=resume)
-    from coupling.dem_driver import DemRun
+    from coupling.runs.dem_driver import DemRun
 
     return DemRun(scene, out_dir, overwrite=overwrite, resume=resume)
 
@@ -80,7 +80,7 @@ def _run_error(exc):
         return exit_code, f"interrupted: {exc}"
     if isinstance(exc, KeyboardInterrupt):
         return 130, "interrupted"
-    errors = sys.modules.get("coupling.errors")
+    errors = sys.modules.get("coupling.foam.errors")
     if errors is not None and isinstance(exc, errors.FoamError | errors.ExchangeError):
         return 5, f"fluid solver fault: {exc}"
     if isinstance(exc, OSError):
@@ -98,8 +98,8 @@ def _run_error(exc):
 
 def _foam(scene_path, out_dir, overwrite, resume=False):
     """Run a fluid-only scene (``gravelfoam foam``); returns the exit status."""
-    from coupling.errors import FoamAppError
-    from coupling.foam_run import FoamRun
+    from coupling.foam.errors import FoamAppError
+    from coupling.foam.fluid_only import FoamRun
 
     scene = load_foam_scene(scene_path)
     try:

@@ -1,10 +1,10 @@
 """Run OpenFOAM applications on a case folder: one-shot, decomposed (MPI) and long-running.
 
 Every application is started without a shell, with the environment of
-:func:`coupling.foam_env.foam_environment`, as ``<app> -case <case_dir> <args...>`` (plus
+:func:`coupling.foam.env.foam_environment`, as ``<app> -case <case_dir> <args...>`` (plus
 ``mpirun -np N ... -parallel`` for ``n_procs > 1``). Standard output and error go to
 ``<case_dir>/log.<app>``. A non-zero exit or a timeout raises
-:class:`coupling.errors.FoamAppError`, which names the application and quotes the last lines
+:class:`coupling.foam.errors.FoamAppError`, which names the application and quotes the last lines
 of its log.
 
 Each child runs in its own session (process group), so a timeout or
@@ -24,8 +24,8 @@ import weakref
 from collections.abc import Sequence
 from pathlib import Path
 
-from coupling.errors import FoamAppError, FoamNotInstalledError
-from coupling.foam_env import find_app, foam_environment
+from coupling.foam.env import find_app, foam_environment
+from coupling.foam.errors import FoamAppError, FoamNotInstalledError
 
 _APP_NAME = re.compile(r"[A-Za-z0-9_]+")
 #: Number of log lines quoted in error messages.

@@ -26,7 +26,7 @@ from typing import Protocol
 
 import numpy as np
 
-from coupling.errors import (
+from coupling.foam.errors import (
     ExchangeFormatError,
     ExchangeOutOfOrder,
     ExchangePeerDied,

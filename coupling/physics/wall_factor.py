@@ -27,7 +27,7 @@ used, each within the range stated:
   (the spread between using ``L`` and ``1.106 L`` is 3.2 % there).
 
 :func:`settling_reference` combines them with the Schiller-Naumann terminal velocity
-(:func:`coupling.coupling_checks.terminal_velocity`).
+(:func:`coupling.physics.checks.terminal_velocity`).
 """
 
 from __future__ import annotations
@@ -146,7 +146,7 @@ def settling_reference(d, rho_s, rho_f, mu, side, g=9.81):
     -------
     SettlingReference
     """
-    from coupling.coupling_checks import terminal_velocity
+    from coupling.physics.checks import terminal_velocity
 
     w_inf = terminal_velocity(d, rho_s, rho_f, mu, g)
     re = rho_f * d * w_inf / mu

@@ -1,6 +1,6 @@
 """A small TOML 1.0 writer for plain nested data (the standard library only reads TOML).
 
-It writes what :func:`coupling.config.scene_to_dict` produces: nested ``dict`` with ``str``
+It writes what :func:`coupling.scene.schema.scene_to_dict` produces: nested ``dict`` with ``str``
 keys, and values that are ``bool``, ``int``, ``float``, ``str``, lists of those, lists of lists
 (vectors) and lists of dicts. Layout:
 

@@ -25,7 +25,7 @@ Decisions written down here:
   :data:`TIME_MAX` and at most :data:`MAX_FRAMES` output frames, so that no accepted value
   overflows, underflows, makes a step zero or a run endless. (The number of DEM steps and
   the memory a run needs depend on the step the time-step code picks and on this machine:
-  :mod:`coupling.run_budget` checks them when a run is set up, before anything is written.)
+  :mod:`coupling.scene.budget` checks them when a run is set up, before anything is written.)
   Explicit bodies may not start faster than ``run.max_speed`` (they would be a fault at the
   first step). A file that nests tables or arrays more than :data:`MAX_DEPTH` levels deep
   is refused.
@@ -75,7 +75,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from coupling.toml_write import dumps_toml, escape_control_characters, write_text_atomic
+from coupling.scene.toml_write import dumps_toml, escape_control_characters, write_text_atomic
 
 __all__ = [
     "SceneError",
@@ -118,7 +118,7 @@ CSV_REQUIRED_COLUMNS = ("x", "y", "z", "diameter")
 CSV_OPTIONAL_COLUMNS = ("vx", "vy", "vz", "wx", "wy", "wz", "shape")
 _NAME_PATTERN = re.compile(r"[A-Za-z0-9_-]{1,64}")
 _REQUIRED = object()
-#: Largest gravity component, m/s^2 (the fluid case's bound, :class:`coupling.foam_case`).
+#: Largest gravity component, m/s^2 (the fluid case's bound, :class:`coupling.foam.case`).
 GRAVITY_MAX = 100.0
 #: Largest coordinate of the domain corners (and the water level), m.
 COORD_MAX = 1e4
@@ -496,7 +496,7 @@ class CoupledConfig:
     cell_size : float
         Fluid mesh cell edge, m, > 0, not above the smallest domain extent, dividing every
         extent into whole cells (the memory of the mesh is checked when a run is set up:
-        :mod:`coupling.run_budget`).
+        :mod:`coupling.scene.budget`).
     kernel_width : float
         Smoothing kernel width for ``void_fraction = "kernel"``, m, (0, the largest domain
         extent]; default 3 d_max.

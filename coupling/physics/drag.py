@@ -188,7 +188,7 @@ def tang(d, w, eps, rho, mu):
     return 3.0 * np.pi * mu * d * eps * tang_f(1.0 - eps, re)
 
 
-#: The laws by scene name (``coupling.config.DRAG_LAWS``).
+#: The laws by scene name (``coupling.scene.schema.DRAG_LAWS``).
 DRAG_LAWS = {
     "di_felice": di_felice,
     "schiller_naumann": schiller_naumann,
@@ -290,7 +290,7 @@ def momentum_exchange(cell_map, beta, velocity, cell_volume):
 
     Parameters
     ----------
-    cell_map : coupling.void_fraction.CellMap
+    cell_map : coupling.physics.void_fraction.CellMap
     beta : ndarray, shape (B,)
         kg/s (the drag law's beta, not the added-mass-folded one).
     velocity : ndarray, shape (B, 3)
@@ -354,7 +354,7 @@ class CoupledFluidForces:
         Parameters
         ----------
         sim : dem.simulation.Simulation
-        cell_map : coupling.void_fraction.CellMap
+        cell_map : coupling.physics.void_fraction.CellMap
             Built for ``sim`` (same body order).
         u, grad_p : ndarray, shape (n_cells, 3)
             Fluid velocity (m/s) and total pressure gradient (Pa/m).

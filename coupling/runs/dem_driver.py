@@ -1,6 +1,6 @@
 """Run a scene whose fluid is ``"none"`` (dry DEM) or ``"quiescent"`` (still water, no CFD).
 
-Steps: check the scene and what the run needs (:mod:`coupling.run_budget`: DEM steps and
+Steps: check the scene and what the run needs (:mod:`coupling.scene.budget`: DEM steps and
 memory, refused in the constructor, before anything is written; the estimate is the first
 progress line), prepare and lock the output folder, write ``scene.resolved.toml``,
 build or pack the bodies (``packing.json`` reports the packing), then advance the DEM to
@@ -8,7 +8,7 @@ build or pack the bodies (``packing.json`` reports the packing), then advance th
 when the gate is still in place), with progress and an ETA on stderr; ParaView files
 (``vtk/particles.pvd``) are written from the particle file at the end.
 
-Checkpoints (:mod:`coupling.checkpoint`): with ``run.checkpoint_interval > 0`` the full DEM
+Checkpoints (:mod:`coupling.runs.checkpoint`): with ``run.checkpoint_interval > 0`` the full DEM
 state is saved to ``checkpoint.npz`` after the first output frame at or past each multiple of
 the interval (checkpoints fall on output times, so the particle file and the checkpoint agree).
 ``resume=True`` continues a run folder from its last complete checkpoint: the particle file is
@@ -36,24 +36,24 @@ from pathlib import Path
 
 import numpy as np
 
-from coupling.checkpoint import (
+from coupling.runs.checkpoint import (
     bodies_from_checkpoint,
     checkpoint_to_resume,
     restore_simulation,
     save_checkpoint,
 )
-from coupling.config import scene_to_dict, write_resolved_scene
-from coupling.progress import Progress
-from coupling.run_budget import check_run
-from coupling.run_folder import RunFolder, RunFolderError
-from coupling.scene_build import (
+from coupling.runs.progress import Progress
+from coupling.runs.run_folder import RunFolder, RunFolderError
+from coupling.scene.budget import check_run
+from coupling.scene.build import (
     contact_material,
     packing_of,
     shape_set,
     time_step,
     walls_of,
 )
-from coupling.toml_write import dumps_toml
+from coupling.scene.schema import scene_to_dict, write_resolved_scene
+from coupling.scene.toml_write import dumps_toml
 from dem.output import ParticleFileWriter, export_paraview, read_particle_file
 from dem.simulation import ParticleFault, Simulation
 from dem.state import build_bodies
@@ -132,7 +132,7 @@ class DemRun:
 
     Parameters
     ----------
-    scene : coupling.config.Scene
+    scene : coupling.scene.schema.Scene
     out_dir : str or Path
     overwrite : bool
     resume : bool
@@ -162,7 +162,7 @@ class DemRun:
         #: then shortens ``dt`` to divide its macro step (so a scene packs the same in every
         #: fluid mode)
         self.pack_dt = self.dt
-        #: bodies, steps and memory of the run (:func:`coupling.run_budget.check_run`); a
+        #: bodies, steps and memory of the run (:func:`coupling.scene.budget.check_run`); a
         #: coupled run sets it with its own step and fluid mesh
         self.estimate = None if scene.fluid == "coupled" else check_run(scene, self.shapes, self.dt)
         #: bodies of the movable bed (the first ones), from the packing or ``packing.json``
@@ -410,7 +410,7 @@ class DemRun:
     def _fluid_model(self, sim):
         if self.scene.fluid != "quiescent":
             return None
-        from coupling.quiescent import QuiescentFluid
+        from coupling.physics.quiescent import QuiescentFluid
 
         fp = self.scene.fluid_properties
         # loads every QUIESCENT_EVERY DEM steps: a lag far below the particles' response time

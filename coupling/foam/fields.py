@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupling.errors import FoamFormatError
+from coupling.foam.errors import FoamFormatError
 
 #: Number of components of each OpenFOAM primitive type.
 N_COMPONENTS = {
@@ -52,7 +52,7 @@ _WS = b" \t\r\n\f\v"
 _LIST_TYPE = re.compile(r"List<(\w+)>")
 _BANNER = (
     "/*--------------------------------*- C++ -*----------------------------------*\\\n"
-    "  Written by gravelfoam (coupling.foam_io)\n"
+    "  Written by gravelfoam (coupling.foam.fields)\n"
     "\\*---------------------------------------------------------------------------*/\n"
 )
 

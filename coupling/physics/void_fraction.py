@@ -13,7 +13,7 @@ diameter), so the solid volume is conserved exactly (to round-off) in every mode
 and across periodic boundaries. The same map then carries
 
 * the solid fraction ``alphaSolid = sum_b V_b w_bc / V_cell`` (:meth:`CellMap.scatter`),
-* the momentum exchange ``Ksl``/``Us`` of :mod:`coupling.drag` (same weights), and
+* the momentum exchange ``Ksl``/``Us`` of :mod:`coupling.physics.drag` (same weights), and
 * the interpolation of cell fields to bodies ``u_b = sum_c w_bc u_c``
   (:meth:`CellMap.gather`: the transpose of the scatter, which is what makes the fluid's
   reaction force equal minus the sum of the particle drag forces to round-off).
@@ -73,8 +73,8 @@ from pathlib import Path
 import numpy as np
 from numba import prange
 
-from coupling.cell_index import fold, member_fraction, padded_columns
-from coupling.kernel_map import build_kernel_map
+from coupling.physics.cell_index import fold, member_fraction, padded_columns
+from coupling.physics.kernel_map import build_kernel_map
 from dem.jit import kernel, parallel_kernel
 
 #: Mapping methods.
@@ -265,11 +265,11 @@ class UniformGrid:
 
     @classmethod
     def from_poly_mesh(cls, mesh, periodic=None, rtol=1e-6):
-        """The grid of a :class:`coupling.foam_io.PolyMesh`, checked cell by cell.
+        """The grid of a :class:`coupling.foam.fields.PolyMesh`, checked cell by cell.
 
         Parameters
         ----------
-        mesh : coupling.foam_io.PolyMesh
+        mesh : coupling.foam.fields.PolyMesh
         periodic : sequence of 3 bool, optional
             Periodic axes; default: the axes normal to the mesh's ``cyclic`` patches.
         rtol : float
@@ -314,7 +314,7 @@ class UniformGrid:
     @classmethod
     def from_case(cls, case_dir, periodic=None):
         """The grid of an OpenFOAM case folder (``constant/polyMesh``); see from_poly_mesh."""
-        from coupling.foam_io import read_poly_mesh
+        from coupling.foam.fields import read_poly_mesh
 
         return cls.from_poly_mesh(read_poly_mesh(Path(case_dir)), periodic)
 
@@ -737,7 +737,7 @@ class VoidFraction:
 
     def build(self, sph_pos, radius, sph_first, body_volume=None):
         """The map of bodies made of member spheres (a :class:`CellMap`; for ``"kernel"`` a
-        :class:`coupling.kernel_map.KernelCellMap`, the same weights in product form).
+        :class:`coupling.physics.kernel_map.KernelCellMap`, the same weights in product form).
 
         Parameters
         ----------

@@ -58,8 +58,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coupling.config import SceneError
-from coupling.drag import drag_beta
+from coupling.physics.drag import drag_beta
+from coupling.scene.schema import SceneError
 
 #: Particle Courant number above which a scene is refused / warned about.
 COURANT_ERROR = 1.0
@@ -73,7 +73,7 @@ RESOLVED_CELLS_PER_D = 8.0
 class CouplingStabilityError(SceneError):
     """The coupled scene would diverge with these settings (the message has the numbers).
 
-    A :class:`coupling.config.SceneError`: an input error (``gravelfoam`` exit 2).
+    A :class:`coupling.scene.schema.SceneError`: an input error (``gravelfoam`` exit 2).
     """
 
 
@@ -109,7 +109,7 @@ def terminal_velocity(d, rho_s, rho_f, mu, g=9.81, n_iter=100):
 
     Solves the force balance ``Cd Re w = 4/3 |rho_s - rho_f| g d^2 / mu`` with
     ``Re = rho_f d w / mu`` and Schiller-Naumann's ``Cd Re`` (``Cd = 0.44`` above Re = 1000,
-    :func:`coupling.drag.schiller_naumann_cd_re`), by bisection on w in (0, w_Stokes]
+    :func:`coupling.physics.drag.schiller_naumann_cd_re`), by bisection on w in (0, w_Stokes]
     (``Cd Re`` grows with Re, so the balance has one root).
 
     Parameters
@@ -125,7 +125,7 @@ def terminal_velocity(d, rho_s, rho_f, mu, g=9.81, n_iter=100):
     n_iter : int
         Bisection steps.
     """
-    from coupling.drag import schiller_naumann_cd_re
+    from coupling.physics.drag import schiller_naumann_cd_re
 
     rhs = 4.0 / 3.0 * abs(rho_s - rho_f) * g * d * d / mu
     lo, hi = 0.0, rhs / 24.0  # the Stokes speed is an upper bound

@@ -1,11 +1,11 @@
 """The ``"kernel"`` void-fraction map in tensor-product form (no per-cell entry list).
 
-The biweight kernel of :mod:`coupling.void_fraction` is a product of three 1-D weights, so a
+The biweight kernel of :mod:`coupling.physics.void_fraction` is a product of three 1-D weights, so a
 member sphere's map is three short axis lists (at most ``ceil(kernel_width / h) + 1`` cells
 each) instead of their product: 15 numbers instead of 125 (cell, weight) pairs at a kernel
 width of 4 cells. :class:`KernelCellMap` forms the products on the fly in the same order and
 with the same arithmetic as the explicit list, so scatter and gather give the same bits as a
-:class:`coupling.void_fraction.CellMap` of the same entries. Measured on the coupled mini
+:class:`coupling.physics.void_fraction.CellMap` of the same entries. Measured on the coupled mini
 slope's 552 spheres and 4,800 cells (kernel 4 cells wide, one thread): the build 0.38 ->
 0.08 ms, a gather of the velocity 0.27 -> 0.12 ms.
 """
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
-from coupling.cell_index import fold, member_fraction, padded_columns
+from coupling.physics.cell_index import fold, member_fraction, padded_columns
 from dem.jit import kernel, parallel_kernel
 
 
@@ -195,7 +195,7 @@ def build_kernel_map(sph_pos, radius, sph_first, a, grid):
         Spheres of body b are ``sph_first[b]:sph_first[b + 1]``.
     a : float
         Half the kernel's support width, m.
-    grid : coupling.void_fraction.UniformGrid
+    grid : coupling.physics.void_fraction.UniformGrid
     """
     pos = np.ascontiguousarray(sph_pos, dtype=np.float64)
     rad = np.ascontiguousarray(radius, dtype=np.float64)

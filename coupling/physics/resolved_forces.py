@@ -10,7 +10,7 @@ fluid needs and turns the solver's answer into body forces.
 Forcing map
 -----------
 The solid fraction that drives the forcing is the exact sphere-cell overlap
-(:class:`coupling.void_fraction.CellMap`, ``"exact"``) of the member spheres grown by
+(:class:`coupling.physics.void_fraction.CellMap`, ``"exact"``) of the member spheres grown by
 ``shift * h`` (``h`` the cell size, ``shift`` = :data:`SURFACE_SHIFT`), clipped to [0, 1],
 *without* the eps floor of the unresolved modes (the floor moves solid volume from full
 cells into the fluid around them). Why grow it: with volume-fraction weighting the no-slip
@@ -62,7 +62,7 @@ penalty was weaker than the viscous coupling of the cells (``mu / h^2 > rho / dt
 inside the sphere lagged it, the cell-weighted stress divergence missed most of the drag and
 the sphere accelerated through its terminal velocity until the run diverged
 (``docs/coupling_validation.md``). The driver also solves the momentum predictor in resolved
-mode (:meth:`coupling.coupled_driver.CoupledRun.fluid_case`): without it three pressure
+mode (:meth:`coupling.runs.coupled_driver.CoupledRun.fluid_case`): without it three pressure
 correctors leave the viscous coupling of the forced cells unconverged (at 8 cells per
 diameter the sphere settled 9 % slower than with it; 12 correctors came within 1.4 %).
 """
@@ -83,8 +83,8 @@ def lever_arms(cell_map, grid, centre):
 
     Parameters
     ----------
-    cell_map : coupling.void_fraction.CellMap
-    grid : coupling.void_fraction.UniformGrid
+    cell_map : coupling.physics.void_fraction.CellMap
+    grid : coupling.physics.void_fraction.UniformGrid
     centre : ndarray, shape (n_bodies, 3)
         Body centres (internal order), m.
 
@@ -120,7 +120,7 @@ def rigid_velocity(cell_map, body_volume, velocity, angular_velocity=None, lever
 
     Parameters
     ----------
-    cell_map : coupling.void_fraction.CellMap
+    cell_map : coupling.physics.void_fraction.CellMap
     body_volume : ndarray, shape (n_bodies,)
         Mapped volumes, m^3.
     velocity : ndarray, shape (n_bodies, 3)
@@ -193,13 +193,13 @@ class ResolvedForces:
 
         Parameters
         ----------
-        vf : coupling.void_fraction.VoidFraction
+        vf : coupling.physics.void_fraction.VoidFraction
             The ``"exact"`` mapper of the run.
         sim : dem.simulation.Simulation
 
         Returns
         -------
-        cell_map : coupling.void_fraction.CellMap
+        cell_map : coupling.physics.void_fraction.CellMap
         volume : ndarray, shape (n_bodies,)
             Forced volume of each body, m^3: ``pi / 6 (d + 2 shift h)^3`` for one-sphere
             bodies, the sampled volume of the grown union for clumps.
@@ -236,7 +236,7 @@ class ResolvedForces:
 
         Parameters
         ----------
-        cell_map : coupling.void_fraction.CellMap
+        cell_map : coupling.physics.void_fraction.CellMap
             The forcing map (:meth:`forcing_map`).
         volume : ndarray, shape (n_bodies,)
             Forced volumes, m^3.
@@ -261,7 +261,7 @@ class ResolvedForces:
 
         Parameters
         ----------
-        cell_map : coupling.void_fraction.CellMap
+        cell_map : coupling.physics.void_fraction.CellMap
             The forcing map now (the mask the fluid held during its last advance).
         forced_volume : ndarray, shape (n_bodies,)
             Forced volumes, m^3 (:meth:`forcing_map`).
@@ -304,7 +304,7 @@ class ResolvedForces:
 
         Parameters
         ----------
-        cell_map : coupling.void_fraction.CellMap
+        cell_map : coupling.physics.void_fraction.CellMap
             The forcing map now.
         forced_volume : ndarray, shape (n_bodies,)
             Forced volumes, m^3.

@@ -1,7 +1,8 @@
 """Index helpers shared by the body-to-cell maps: axis folding, member shares, padding.
 
 Numba kernels on plain arrays (:func:`fold`, :func:`member_fraction`) and one NumPy helper
-(:func:`padded_columns`) used by :mod:`coupling.void_fraction` and :mod:`coupling.kernel_map`.
+(:func:`padded_columns`) used by :mod:`coupling.physics.void_fraction` and
+:mod:`coupling.physics.kernel_map`.
 """
 
 from __future__ import annotations

@@ -5,11 +5,11 @@ Steps of :meth:`FoamRun.run` (``gravelfoam foam SCENE --out DIR``):
 1. check that every application the scene needs is installed (``blockMesh``, ``setFields``,
    the solver; ``decomposePar``, ``mpirun``, ``reconstructPar`` for ``run.n_procs > 1``), so
    a missing OpenFOAM is reported before the output folder is touched;
-2. prepare and lock ``DIR`` (:class:`coupling.run_folder.RunFolder`: ``--overwrite``
+2. prepare and lock ``DIR`` (:class:`coupling.runs.run_folder.RunFolder`: ``--overwrite``
    replaces an earlier run, ``--resume`` continues one) and write ``DIR/scene.resolved.toml``;
-3. generate the case in ``DIR/fluid`` (:func:`coupling.foam_case.generate_case`: templates,
+3. generate the case in ``DIR/fluid`` (:func:`coupling.foam.case.generate_case`: templates,
    ``caseParameters``, ``blockMesh``, ``setFields``), and for ``n_procs > 1`` decompose it
-   (``simple`` method, :func:`coupling.foam_scene.decomposition_split`);
+   (``simple`` method, :func:`coupling.foam.scene.decomposition_split`);
 4. run the solver (``interFoam`` or ``demInterFoam``, ``mpirun -np N ... -parallel`` when
    parallel) in the background with its output in ``DIR/fluid/log.<solver>``, printing the
    solver's simulated time against the end time with an ETA to stderr;
@@ -19,7 +19,7 @@ Steps of :meth:`FoamRun.run` (``gravelfoam foam SCENE --out DIR``):
    ``DIR/gravelfoam-run.json``.
 
 Every application logs to ``log.<app>`` in the case folder; a failure raises
-:class:`coupling.errors.FoamAppError` naming it and quoting its log tail. SIGINT or SIGTERM
+:class:`coupling.foam.errors.FoamAppError` naming it and quoting its log tail. SIGINT or SIGTERM
 stops the solver's whole process group and raises :class:`FoamRunInterrupted` (exit status
 128 + signal; the marker says ``"interrupted"``). The case keeps its last written time
 folder, and ``--resume`` continues from it (``controlDict`` says ``startFrom latestTime``);
@@ -34,14 +34,14 @@ import threading
 import time
 from pathlib import Path
 
-from coupling.config import RESOLVED_SCENE_NAME, SceneError
-from coupling.errors import FoamAppError
-from coupling.foam_case import CASE_PARAMETERS, generate_case, time_directories
-from coupling.foam_env import find_app, foam_environment
-from coupling.foam_runner import LongRunningSolver, decompose, mpirun_prefix, reconstruct
-from coupling.foam_scene import FoamScene, load_foam_scene, write_resolved_foam_scene
-from coupling.progress import Progress
-from coupling.run_folder import RunFolder, RunFolderError
+from coupling.foam.case import CASE_PARAMETERS, generate_case, time_directories
+from coupling.foam.env import find_app, foam_environment
+from coupling.foam.errors import FoamAppError
+from coupling.foam.runner import LongRunningSolver, decompose, mpirun_prefix, reconstruct
+from coupling.foam.scene import FoamScene, load_foam_scene, write_resolved_foam_scene
+from coupling.runs.progress import Progress
+from coupling.runs.run_folder import RunFolder, RunFolderError
+from coupling.scene.schema import RESOLVED_SCENE_NAME, SceneError
 
 #: Name of the OpenFOAM case folder inside the run folder (as for coupled runs).
 CASE_DIR_NAME = "fluid"
@@ -144,7 +144,7 @@ class FoamRun:
 
     Parameters
     ----------
-    scene : coupling.foam_scene.FoamScene
+    scene : coupling.foam.scene.FoamScene
         The checked scene.
     out_dir : str or Path
         Run folder; the case is ``out_dir/fluid``.
@@ -199,7 +199,7 @@ class FoamRun:
         return apps
 
     def check_installed(self) -> None:
-        """Raise :class:`coupling.errors.FoamNotInstalledError` naming what is missing."""
+        """Raise :class:`coupling.foam.errors.FoamNotInstalledError` naming what is missing."""
         env = foam_environment()
         for app in self.applications():
             find_app(app, env)
@@ -229,11 +229,11 @@ class FoamRun:
 
         Raises
         ------
-        coupling.errors.FoamNotInstalledError
+        coupling.foam.errors.FoamNotInstalledError
             If OpenFOAM, the solver or MPI is missing (before anything is written).
-        coupling.run_folder.RunFolderError
+        coupling.runs.run_folder.RunFolderError
             If ``out_dir`` cannot be used (another run, locked, nothing to resume).
-        coupling.errors.FoamAppError
+        coupling.foam.errors.FoamAppError
             If an application fails (the message quotes its log).
         FoamRunInterrupted
             On SIGINT or SIGTERM.
