@@ -64,6 +64,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dem.atomic_write import write_text_atomic
 from dem.quaternion import quaternions_from_matrices
 
 GRAVITY = 9.81
@@ -384,19 +385,6 @@ def _wait_with_rusage(proc: subprocess.Popen, timeout_s: float) -> tuple[int | N
             return None, usage.ru_utime + usage.ru_stime
         time.sleep(pause)
         pause = min(0.2, 2.0 * pause)
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _save_npz_atomic(path: Path, **arrays) -> None:

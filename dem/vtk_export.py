@@ -18,6 +18,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from dem.atomic_write import replace_atomically, write_text_atomic
 from dem.quaternion import rotate_vectors
 
 
@@ -89,18 +90,6 @@ def member_spheres(position, quaternion, diameter, shape_index, shapes):
     return position[body_of_sphere] + arm, radii[template] * d, body_of_sphere
 
 
-def _replace_atomically(write, path, suffix):
-    """Call ``write(tmp_path)`` on a temporary sibling of ``path``, then rename it over ``path``."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{suffix}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def write_vtp(path, centres, radii, point_data=None):
     """Write spheres as a VTK XML PolyData file (binary, compressed), atomically.
 
@@ -135,7 +124,7 @@ def write_vtp(path, centres, radii, point_data=None):
     cloud = pv.PolyData(centres)
     for name, values in arrays.items():
         cloud.point_data[name] = values
-    _replace_atomically(lambda tmp: cloud.save(tmp, binary=True), path, ".vtp")
+    replace_atomically(path, lambda tmp: cloud.save(tmp, binary=True), ".vtp")
 
 
 class PvdCollection:
@@ -193,4 +182,4 @@ class PvdCollection:
             lines.append(f'    <DataSet timestep="{t!r}" group="" part="0" file={quoteattr(f)}/>')
         lines += ["  </Collection>", "</VTKFile>", ""]
         text = "\n".join(lines)
-        _replace_atomically(lambda tmp: tmp.write_text(text, encoding="utf-8"), self.path, ".pvd")
+        write_text_atomic(self.path, text)

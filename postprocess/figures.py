@@ -11,7 +11,6 @@ Files: ``fig03_initial_concentration.png``, ``fig04_repose.png``, ``fig05_snapsh
 pair of runs, ``compare_surface.png``.
 """
 
-import os
 from pathlib import Path
 
 import matplotlib
@@ -21,6 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import EllipseCollection  # noqa: E402
 
+from dem.atomic_write import replace_atomically
 from postprocess.sorting import exposed_bodies, sorting_window  # noqa: E402
 from postprocess.surface import centre_strip  # noqa: E402
 
@@ -53,14 +53,10 @@ def class_colours(classes):
 
 def _save(fig, path):
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
     try:
-        fig.savefig(tmp, dpi=_DPI)
-        os.replace(tmp, path)
+        replace_atomically(path, lambda tmp: fig.savefig(tmp, dpi=_DPI), ".png")
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
     return path.name
 
 

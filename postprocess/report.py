@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dem.atomic_write import write_text_atomic
+
 __all__ = [
     "DEFAULT_REFERENCE",
     "load_reference",
@@ -66,18 +68,6 @@ def jsonable(value):
     return value
 
 
-def _write_text_atomic(path, text):
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
 def write_metrics_json(analysis, folder, figures=()):
     """Write ``metrics.json`` (metrics, series, figure names) atomically into ``folder``.
 
@@ -89,7 +79,7 @@ def write_metrics_json(analysis, folder, figures=()):
     data["figures"] = list(figures)
     data["series"] = analysis.series
     text = json.dumps(jsonable(data), indent=1, allow_nan=False)
-    return _write_text_atomic(Path(folder) / "metrics.json", text + "\n")
+    return write_text_atomic(Path(folder) / "metrics.json", text + "\n")
 
 
 def _fmt(v, digits=3):
@@ -382,4 +372,4 @@ def write_report(analysis, folder, reference=None, other=None, figures=(), other
         rel = Path(os.path.relpath(Path(other_folder).resolve(), folder.resolve()))
         for name in other_names:
             lines += [f"![other run: {name}]({(rel / name).as_posix()})", ""]
-    return _write_text_atomic(folder / "report.md", "\n".join(lines))
+    return write_text_atomic(folder / "report.md", "\n".join(lines))

@@ -45,6 +45,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
+from dem.atomic_write import write_text_atomic
+
 #: Root of the case templates.
 TEMPLATE_ROOT = Path(__file__).resolve().parents[2] / "foamcase_templates"
 #: Template folder shared by all case kinds (copied first).
@@ -177,14 +179,6 @@ def case_parameters_text(params: Mapping[str, object]) -> str:
             raise ValueError(f"caseParameters name {name!r} is a reserved OpenFOAM keyword")
         lines.append(f"{name:<24s}{format_value(name, params[name])};")
     return "\n".join(lines) + "\n"
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through ``<path>.tmp`` and :func:`os.replace`."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def write_case_parameters(case_dir: Path, params: Mapping[str, object]) -> Path:

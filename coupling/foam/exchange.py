@@ -235,7 +235,12 @@ def validate_field_name(name: str) -> str:
 
 
 def _write_atomic(path: Path, data: bytes | memoryview) -> None:
-    """Write ``data`` to ``path`` through ``<path>.tmp`` and an atomic rename."""
+    """Write ``data`` to ``path`` through ``<path>.tmp`` and an atomic rename.
+
+    Not :mod:`dem.atomic_write`: a message header is renamed from the fixed name both peers
+    know (``<header>.tmp``, cleared on restart) and without ``fsync`` (once per macro step; a
+    crash loses the exchange folder's messages anyway, the checkpoint is what survives).
+    """
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as fh:
         fh.write(data)

@@ -22,7 +22,6 @@ Files are written through ``<name>.tmp`` and an atomic rename.
 from __future__ import annotations
 
 import gzip
-import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from coupling.foam.errors import FoamFormatError
+from dem.atomic_write import write_bytes_atomic
 
 #: Number of components of each OpenFOAM primitive type.
 N_COMPONENTS = {
@@ -494,15 +494,6 @@ def _internal_field_text(values: np.ndarray, binary: bool, value_type: str | Non
         row = "(" + " ".join(["{!r}"] * ncomp) + ")"
         lines = "\n".join(map(row.format, *arr.T.tolist()))
     return head + b"\n" + lines.encode() + (b"\n" if n else b"") + b")\n;"
-
-
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via ``<path>.tmp`` and :func:`os.replace` (atomic)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-    os.replace(tmp, path)
 
 
 def _set_header_format(data: bytes, header_end: int, binary: bool) -> bytes:

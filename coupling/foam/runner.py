@@ -26,6 +26,7 @@ from pathlib import Path
 
 from coupling.foam.env import find_app, foam_environment
 from coupling.foam.errors import FoamAppError, FoamNotInstalledError
+from dem.atomic_write import write_text_atomic
 
 _APP_NAME = re.compile(r"[A-Za-z0-9_]+")
 #: Number of log lines quoted in error messages.
@@ -299,13 +300,6 @@ def decompose_par_dict_text(
     return "\n".join(lines) + "\n"
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through ``<path>.tmp`` and an atomic rename."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def decompose(
     case_dir: Path,
     n_procs: int,
@@ -336,7 +330,7 @@ def decompose(
     """
     case = _validate_case_dir(case_dir)
     text = decompose_par_dict_text(n_procs, method, n)
-    _write_text_atomic(case / "system" / "decomposeParDict", text)
+    write_text_atomic(case / "system" / "decomposeParDict", text)
     return run_app("decomposePar", case, ["-force"], timeout=timeout)
 
 

@@ -91,7 +91,8 @@ from coupling.scene.schema import (
     _num,
     _Table,
 )
-from coupling.scene.toml_write import dumps_toml, write_text_atomic
+from coupling.scene.toml_write import dumps_toml
+from dem.atomic_write import write_text_atomic
 
 __all__ = [
     "FoamScene",

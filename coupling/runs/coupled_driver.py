@@ -97,9 +97,7 @@ angular momentum change, and the rigid velocity sent includes the bodies' spin.
 from __future__ import annotations
 
 import contextlib
-import json
 import math
-import os
 import re
 import resource
 import shutil
@@ -152,6 +150,7 @@ from coupling.runs.run_folder import RunFolder, RunFolderError
 from coupling.scene.budget import check_run
 from coupling.scene.schema import SceneError, scene_to_dict, write_resolved_scene
 from coupling.scene.toml_write import dumps_toml
+from dem.atomic_write import write_json_atomic
 from dem.output import ParticleFileWriter, export_paraview, read_particle_file
 
 #: Folder of the OpenFOAM case inside the run folder.
@@ -231,12 +230,6 @@ def coupling_loss(loop_s, dem_s, fluid_cpu_s, concurrent):
         return None
     ideal = max(dem_s, fluid_cpu_s) if concurrent else dem_s + fluid_cpu_s
     return 1.0 - ideal / loop_s
-
-
-def _write_json_atomic(path, data):
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
 
 
 def _user(arr, body_id):
@@ -574,7 +567,7 @@ class CoupledRun:
                     f"{self.n_macro} macro steps"
                 )
                 (bodies, spheres), report = self.dem._bodies()
-                _write_json_atomic(self.out / "packing.json", report)
+                write_json_atomic(self.out / "packing.json", report)
                 sim = self.dem.simulation(bodies, spheres)
                 t0 = time.monotonic()
                 case_dir = generate_case(self.fluid_case(), self.out, FLUID_DIR)
@@ -593,7 +586,7 @@ class CoupledRun:
             if self.vtk:
                 export_paraview(read_particle_file(h5), self.out / "vtk")
             summary = self.summary()
-            _write_json_atomic(self.out / "timings.json", summary)
+            write_json_atomic(self.out / "timings.json", summary)
             folder.write_marker(
                 "finished",
                 timings=summary["totals"],

@@ -26,9 +26,7 @@ one's id, position and time: the particle file keeps all N bodies, with the remo
 left, the run stops with :class:`DomainLeft`.
 """
 
-import json
 import math
-import os
 import signal
 import threading
 import time
@@ -54,15 +52,10 @@ from coupling.scene.build import (
 )
 from coupling.scene.schema import scene_to_dict, write_resolved_scene
 from coupling.scene.toml_write import dumps_toml
+from dem.atomic_write import write_json_atomic
 from dem.output import ParticleFileWriter, export_paraview, read_particle_file
 from dem.simulation import ParticleFault, Simulation
 from dem.state import build_bodies
-
-
-def _write_json_atomic(path, data):
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
 
 
 class RunInterrupted(RuntimeError):
@@ -279,7 +272,7 @@ class DemRun:
                 write_resolved_scene(s, self.out)
                 self.progress.message(f"DEM step {self.dt:.4g} s; {self.dt_limit.describe()}")
                 (bodies, spheres), report = self._bodies()
-                _write_json_atomic(self.out / "packing.json", report)
+                write_json_atomic(self.out / "packing.json", report)
                 sim = self.simulation(bodies, spheres)
                 next_frame = 0
             fluid = self._fluid_model(sim)

@@ -75,7 +75,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from coupling.scene.toml_write import dumps_toml, escape_control_characters, write_text_atomic
+from coupling.scene.toml_write import dumps_toml, escape_control_characters
+from dem.atomic_write import write_text_atomic
 
 __all__ = [
     "SceneError",
