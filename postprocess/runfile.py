@@ -33,32 +33,11 @@ from pathlib import Path
 import numpy as np
 
 from dem.h5check import ParticleFileError, check_layout, open_run_file
+from dem.quaternion import rotate_vectors
 
 __all__ = ["Frame", "MemberSpheres", "ParticleFileError", "RunFile", "rotate_vectors"]
 
 _SERIES = ("position", "velocity", "quaternion", "angular_velocity")
-
-
-def rotate_vectors(q, v):
-    """Rotate body-frame vectors to the world frame with unit quaternions.
-
-    Parameters
-    ----------
-    q : ndarray, shape (M, 4)
-        Unit quaternions (w, x, y, z), body frame to world frame.
-    v : ndarray, shape (M, 3)
-        Body-frame vectors.
-
-    Returns
-    -------
-    ndarray, shape (M, 3)
-        ``R(q) v``: with ``t = 2 q_vec x v``, ``v' = v + w t + q_vec x t``.
-    """
-    q = np.asarray(q, dtype=np.float64)
-    v = np.asarray(v, dtype=np.float64)
-    qv = q[:, 1:]
-    t = 2.0 * np.cross(qv, v)
-    return v + q[:, :1] * t + np.cross(qv, t)
 
 
 @dataclass(frozen=True)

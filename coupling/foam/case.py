@@ -56,7 +56,7 @@ CASE_PARAMETERS = Path("system") / "caseParameters"
 #: Largest mesh :func:`generate_case` accepts (the paper's channel at 0.01 m has 2.4e7).
 MAX_CELLS = 300_000_000
 #: Coupling modes understood by ``demInterFoam`` (``constant/couplingProperties``).
-COUPLING_MODES = ("none", "static", "exchange")
+SOLVER_COUPLING_MODES = ("none", "static", "exchange")
 
 _PARAM_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 _WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_.:+-]*")
@@ -256,7 +256,7 @@ def cell_count(extent: float, cell_size: float) -> int:
 
 
 @dataclass(frozen=True)
-class FluidProperties:
+class CaseFluid:
     """Water and air properties (defaults: the paper's Table 1 for water).
 
     Attributes
@@ -457,7 +457,7 @@ class CouplingSettings:
     Attributes
     ----------
     mode : str
-        One of :data:`COUPLING_MODES`: ``none`` (plain VOF, eps = 1), ``static``
+        One of :data:`SOLVER_COUPLING_MODES`: ``none`` (plain VOF, eps = 1), ``static``
         (``alphaSolid``, ``Us``, ``Ksl`` read once from the start time folder: porous blocks,
         validation) or ``exchange`` (fields exchanged with the DEM every macro step).
     resolved : bool
@@ -484,7 +484,7 @@ class CouplingSettings:
 
     def __post_init__(self) -> None:
         own = type(self).__name__
-        _check_choice(own, "mode", self.mode, COUPLING_MODES)
+        _check_choice(own, "mode", self.mode, SOLVER_COUPLING_MODES)
         _check_bool(own, "resolved", self.resolved)
         if self.resolved and self.mode == "none":
             raise CaseParameterError(f"{own}.resolved = True needs mode 'static' or 'exchange'")
@@ -528,7 +528,7 @@ def _check_common(case) -> None:
     """Check the shared sub-settings have the right types."""
     own = type(case).__name__
     for name, cls in (
-        ("fluid", FluidProperties),
+        ("fluid", CaseFluid),
         ("run", RunControl),
         ("numerics", Numerics),
         ("coupling", CouplingSettings),
@@ -607,7 +607,7 @@ class SlopeCase:
     sides: str = "wall"
     free_surface: bool = True
     top: str = "slip"
-    fluid: FluidProperties = field(default_factory=FluidProperties)
+    fluid: CaseFluid = field(default_factory=CaseFluid)
     run: RunControl = field(default_factory=RunControl)
     numerics: Numerics = field(default_factory=Numerics)
     coupling: CouplingSettings = field(default_factory=CouplingSettings)
@@ -721,7 +721,7 @@ class ColumnCase:
     free_surface: bool = False
     water_depth: float | None = None
     block: SolidBlock | None = None
-    fluid: FluidProperties = field(default_factory=FluidProperties)
+    fluid: CaseFluid = field(default_factory=CaseFluid)
     run: RunControl = field(default_factory=RunControl)
     numerics: Numerics = field(default_factory=Numerics)
     coupling: CouplingSettings = field(default_factory=CouplingSettings)
@@ -834,7 +834,7 @@ class DamBreakCase:
     cell_size: float = 0.05715 / 20
     thickness: float | None = None
     top: str = "atmosphere"
-    fluid: FluidProperties = field(default_factory=FluidProperties)
+    fluid: CaseFluid = field(default_factory=CaseFluid)
     run: RunControl = field(default_factory=RunControl)
     numerics: Numerics = field(default_factory=Numerics)
     coupling: CouplingSettings = field(default_factory=CouplingSettings)

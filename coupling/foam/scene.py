@@ -2,7 +2,7 @@
 
 A fluid-only scene runs OpenFOAM alone, with no particles: ``gravelfoam foam SCENE --out DIR``
 (or ``gravelfoam run``, which recognises it) generates the case from
-``foamcase_templates/`` and runs it (:mod:`coupling.foam.fluid_only`). The file is::
+``foamcase_templates/`` and runs it (:mod:`coupling.runs.fluid_only`). The file is::
 
     kind = "fluid"                     # optional marker; the [foam_case] table is what counts
     name = "foam_dambreak"             # [A-Za-z0-9_-]{1,64}
@@ -73,11 +73,11 @@ from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 
 from coupling.foam.case import (
+    CaseFluid,
     CaseParameterError,
     ColumnCase,
     CouplingSettings,
     DamBreakCase,
-    FluidProperties,
     Numerics,
     RunControl,
     SlopeCase,
@@ -284,22 +284,22 @@ def _positive(t: _Table, cls, key: str, hi: float) -> float:
 # --------------------------------------------------------------------------- settings
 
 
-def _read_fluid(case_t: _Table) -> FluidProperties:
+def _read_fluid(case_t: _Table) -> CaseFluid:
     t = case_t.sub("fluid")
-    t.expect_keys(tuple(f.name for f in fields(FluidProperties)))
-    gravity = t.vec("gravity", list(_default(FluidProperties, "gravity")))
+    t.expect_keys(tuple(f.name for f in fields(CaseFluid)))
+    gravity = t.vec("gravity", list(_default(CaseFluid, "gravity")))
     for i, g in enumerate(gravity):
         if abs(g) > 100.0:
             raise t.error(
                 "gravity", t.data["gravity"], f"component {i} out of range: must be in [-100, 100]"
             )
-    return FluidProperties(
-        rho_water=_positive(t, FluidProperties, "rho_water", 1e5),
-        mu_water=_positive(t, FluidProperties, "mu_water", 1e3),
-        rho_air=_positive(t, FluidProperties, "rho_air", 1e5),
-        mu_air=_positive(t, FluidProperties, "mu_air", 1e3),
+    return CaseFluid(
+        rho_water=_positive(t, CaseFluid, "rho_water", 1e5),
+        mu_water=_positive(t, CaseFluid, "mu_water", 1e3),
+        rho_air=_positive(t, CaseFluid, "rho_air", 1e5),
+        mu_air=_positive(t, CaseFluid, "mu_air", 1e3),
         surface_tension=t.number(
-            "surface_tension", _default(FluidProperties, "surface_tension"), 0.0, 1.0
+            "surface_tension", _default(CaseFluid, "surface_tension"), 0.0, 1.0
         ),
         gravity=gravity,
     )
@@ -724,7 +724,7 @@ def foam_scene_to_dict(scene: FoamScene) -> dict:
     table = {"case": case.kind, **{k: v for k, v in geometry.items() if v is not None}}
     if getattr(case, "block", None) is not None:
         table["block"] = _plain(case.block, _BLOCK_KEYS)
-    table["fluid"] = _plain(case.fluid, [f.name for f in fields(FluidProperties)])
+    table["fluid"] = _plain(case.fluid, [f.name for f in fields(CaseFluid)])
     table["run"] = _plain(case.run, [f.name for f in fields(RunControl)])
     table["numerics"] = _plain(case.numerics, [f.name for f in fields(Numerics)])
     table["coupling"] = _plain(case.coupling, _COUPLING_KEYS)

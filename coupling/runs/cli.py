@@ -99,7 +99,7 @@ def _run_error(exc):
 def _foam(scene_path, out_dir, overwrite, resume=False):
     """Run a fluid-only scene (``gravelfoam foam``); returns the exit status."""
     from coupling.foam.errors import FoamAppError
-    from coupling.foam.fluid_only import FoamRun
+    from coupling.runs.fluid_only import FoamRun
 
     scene = load_foam_scene(scene_path)
     try:

@@ -109,9 +109,9 @@ from pathlib import Path
 import numpy as np
 
 from coupling.foam.case import (
+    CaseFluid,
     CaseParameterError,
     CouplingSettings,
-    FluidProperties,
     Numerics,
     RunControl,
     SlopeCase,
@@ -176,11 +176,11 @@ _CASE_KEYS = (
     ("SlopeCase.water_depth", "fluid_properties.water_level - domain.lower[2]"),
     ("SlopeCase.cell_size", "coupled.cell_size"),
     ("SlopeCase:", "coupled.cell_size"),
-    ("FluidProperties.rho_water", "fluid_properties.density"),
-    ("FluidProperties.mu_water", "fluid_properties.viscosity"),
-    ("FluidProperties.rho_air", "fluid_properties.air_density"),
-    ("FluidProperties.mu_air", "fluid_properties.air_viscosity"),
-    ("FluidProperties.gravity", "gravity"),
+    ("CaseFluid.rho_water", "fluid_properties.density"),
+    ("CaseFluid.mu_water", "fluid_properties.viscosity"),
+    ("CaseFluid.rho_air", "fluid_properties.air_density"),
+    ("CaseFluid.mu_air", "fluid_properties.air_viscosity"),
+    ("CaseFluid.gravity", "gravity"),
     ("RunControl.end_time", "time.end"),
     ("RunControl.delta_t", "coupled.fluid_dt"),
     ("RunControl.max_delta_t", "coupled.fluid_dt"),
@@ -351,7 +351,7 @@ class CoupledRun:
             sides="cyclic" if s.domain.periodic_y else "wall",
             free_surface=c.free_surface,
             top="wall",
-            fluid=FluidProperties(
+            fluid=CaseFluid(
                 rho_water=fp.density,
                 mu_water=fp.viscosity,
                 rho_air=fp.air_density,
@@ -545,7 +545,7 @@ class CoupledRun:
         """
         s = self.scene
         with (
-            self.dem._signals,
+            self.dem.signals,
             RunFolder(self.out, s.name, overwrite=self.overwrite, resume=self.resume) as folder,
         ):
             scene_text = dumps_toml(scene_to_dict(s))
@@ -776,7 +776,7 @@ class CoupledRun:
 
     def _steps(self, sim, vf, case_dir, ends, solver, writer, scene_text):
         """The macro steps from :attr:`first_step` to the end, then the solver's stop."""
-        signals = self.dem._signals
+        signals = self.dem.signals
         self._case_dir, self._scene_text = case_dir, scene_text
         signals.armed = True
         try:
@@ -818,7 +818,7 @@ class CoupledRun:
 
     def _interrupt(self, n, sim, vf, case_dir, ends, solver, scene_text):
         """Stop at the start of macro step ``n`` after a signal: solver, checkpoint, raise."""
-        signals = self.dem._signals
+        signals = self.dem.signals
         name = signal.Signals(signals.signum).name
         self._log(f"{name}: stopping at macro step {n} (t = {sim.time:.6g} s)")
         header, fields = ends.incoming.read_step(n, self.exchange_timeout, peer=solver)
@@ -1015,7 +1015,7 @@ class CoupledRun:
         keep = self.dem._check_domain(sim)  # run.stop_on_leave; the next step maps what is left
         # (removed bodies renumber the rest: the next message then takes its own step's)
         self._beta_sent = beta_user if keep is None else None
-        ahead = n + 1 < self.n_macro and keep is None and self.dem._signals.signum is None
+        ahead = n + 1 < self.n_macro and keep is None and self.dem.signals.signum is None
         if ahead:
             t = clock()
             ends.outgoing.wait_taken(n, self.exchange_timeout, peer=solver)

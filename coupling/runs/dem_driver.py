@@ -28,7 +28,6 @@ left, the run stops with :class:`DomainLeft`.
 
 import math
 import signal
-import threading
 import time
 from pathlib import Path
 
@@ -42,6 +41,7 @@ from coupling.runs.checkpoint import (
 )
 from coupling.runs.progress import Progress
 from coupling.runs.run_folder import RunFolder, RunFolderError
+from coupling.runs.signals import StopSignals
 from coupling.scene.budget import check_run
 from coupling.scene.build import (
     contact_material,
@@ -79,36 +79,6 @@ class RunInterrupted(RuntimeError):
         self.exit_code = 128 + self.signum
 
 
-class _StopSignals:
-    """Turn SIGINT/SIGTERM into a flag while the time loop runs (main thread only).
-
-    Outside the loop (``armed`` False) a signal raises KeyboardInterrupt at once, as Python's
-    default handler does.
-    """
-
-    def __init__(self):
-        self.signum = None
-        self.armed = False
-        self._previous = {}
-
-    def _handler(self, signum, frame):
-        if self.signum is None:
-            self.signum = signum
-        if not self.armed:
-            raise KeyboardInterrupt
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._previous[sig] = signal.signal(sig, self._handler)
-        return self
-
-    def __exit__(self, *exc):
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-        self._previous = {}
-
-
 #: DEM steps between checks for a stop signal.
 QUIESCENT_EVERY = 10
 STEPS_PER_CHECK = 200
@@ -142,7 +112,7 @@ class DemRun:
         self.overwrite = overwrite
         self.resume = resume
         self.vtk = vtk
-        self._signals = _StopSignals()
+        self.signals = StopSignals()
         #: where messages go (progress line; the coupled driver adds its run.log)
         self.log = None
         self.material = contact_material(scene)
@@ -259,7 +229,7 @@ class DemRun:
         """
         s = self.scene
         with (
-            self._signals,
+            self.signals,
             RunFolder(self.out, s.name, overwrite=self.overwrite, resume=self.resume) as folder,
         ):
             scene_text = dumps_toml(scene_to_dict(s))
@@ -373,18 +343,18 @@ class DemRun:
         last_ck = math.floor(sim.time / interval + 1e-9) if interval > 0 else 0
         # armed for the whole loop: a signal during output or a checkpoint is seen at the
         # next frame's advance, never as a KeyboardInterrupt in the middle of a write
-        self._signals.armed = True
+        self.signals.armed = True
         try:
             for k in range(first_frame, n_out + 1):
                 t_next = min(k * s.time.output_interval, s.time.end)
                 stopped = self._advance(sim, t_next, fluid)  # a pending signal: one chunk
                 if stopped:
                     self._checkpoint(sim, k, scene_text)
-                    name = signal.Signals(self._signals.signum).name
+                    name = signal.Signals(self.signals.signum).name
                     raise RunInterrupted(
                         f"{name}: run stopped at t = {sim.time:.6g} s (step {sim.n_steps}); "
                         f"checkpoint written, continue with --resume",
-                        self._signals.signum,
+                        self.signals.signum,
                     )
                 self._check_domain(sim, ("remove",))  # removed bodies are NaN from this frame
                 self._append(writer, sim)
@@ -398,7 +368,7 @@ class DemRun:
                         self._checkpoint(sim, k + 1, scene_text)
                         last_ck = n_ck
         finally:
-            self._signals.armed = False
+            self.signals.armed = False
 
     def _fluid_model(self, sim):
         if self.scene.fluid != "quiescent":
@@ -427,13 +397,13 @@ class DemRun:
                 if n <= 0:
                     return False
                 sim.step(min(n, STEPS_PER_CHECK))
-                if self._signals.signum is not None:
+                if self.signals.signum is not None:
                     return True
         while sim.time < t_next - 0.5 * sim.dt:
             fluid.apply(sim)
             n = max(1, min(fluid.every, int(round((t_next - sim.time) / sim.dt))))
             sim.step(n)
-            if self._signals.signum is not None:
+            if self.signals.signum is not None:
                 return True
         return False
 

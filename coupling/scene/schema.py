@@ -75,6 +75,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from coupling.physics import drag
 from coupling.scene.toml_write import dumps_toml, escape_control_characters
 from dem.atomic_write import write_text_atomic
 
@@ -106,7 +107,7 @@ RESOLVED_SCENE_NAME = "scene.resolved.toml"
 RESOLVED_BODIES_NAME = "scene.resolved.bodies.csv"
 INLINE_BODIES_MAX = 1000
 FLUID_MODES = ("none", "quiescent", "coupled")
-DRAG_LAWS = ("di_felice", "schiller_naumann", "gidaspow", "beetstra", "tang")
+DRAG_LAWS = tuple(drag.DRAG_LAWS)  # the names of the drag registry, in its order
 DAMPING_MAPPINGS = ("paper", "hertz")
 WALL_KINDS = ("plane", "rectangle")
 WALL_MATERIAL_KEYS = ("youngs_modulus", "poisson_ratio", "restitution", "rigid")

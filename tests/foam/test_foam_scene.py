@@ -32,12 +32,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupling.foam import fluid_only as foam_run
 from coupling.foam.case import (
+    CaseFluid,
     ColumnCase,
     CouplingSettings,
     DamBreakCase,
-    FluidProperties,
     Numerics,
     RunControl,
     SlopeCase,
@@ -56,6 +55,7 @@ from coupling.foam.scene import (
     load_foam_scene,
     write_resolved_foam_scene,
 )
+from coupling.runs import fluid_only as foam_run
 from coupling.runs.cli import main
 from coupling.scene.schema import RESOLVED_SCENE_NAME, SceneError
 from coupling.scene.toml_write import dumps_toml
@@ -137,7 +137,7 @@ def test_settings_tables_reach_the_dataclasses():
         },
     }
     case = foam_scene_from_dict(data).case
-    assert case.fluid == FluidProperties(rho_water=1025.0, mu_water=1e-3, gravity=(0.5, 0, -9.8))
+    assert case.fluid == CaseFluid(rho_water=1025.0, mu_water=1e-3, gravity=(0.5, 0, -9.8))
     assert case.run == RunControl(solver="interFoam", end_time=2.0, write_interval=0.5, n_procs=3)
     assert case.numerics == Numerics(n_correctors=4, c_alpha=0.5)
     assert case.coupling == CouplingSettings(mode="none", eps_min=0.4)

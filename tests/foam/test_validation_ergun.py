@@ -34,9 +34,9 @@ import numpy as np
 import pytest
 
 from coupling.foam.case import (
+    CaseFluid,
     ColumnCase,
     CouplingSettings,
-    FluidProperties,
     Numerics,
     RunControl,
     SolidBlock,
@@ -136,7 +136,7 @@ def run_column(tmp_path, reynolds: float, cell: float = CELL) -> ColumnResult:
         outlet_pressure=0.0,
         free_surface=False,
         block=SolidBlock(z_min=Z_MIN, z_max=Z_MAX, alpha_solid=ALPHA_SOLID, ksl=ergun_ksl(u_s)),
-        fluid=FluidProperties(rho_water=RHO, mu_water=MU),
+        fluid=CaseFluid(rho_water=RHO, mu_water=MU),
         run=RunControl(
             solver="demInterFoam",
             end_time=1.0,

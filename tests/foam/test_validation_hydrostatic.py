@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from coupling.foam.case import (
+    CaseFluid,
     ColumnCase,
     CouplingSettings,
-    FluidProperties,
     RunControl,
     SolidBlock,
     generate_case,
@@ -71,7 +71,7 @@ def run_tank(tmp_path, solver: str, block: SolidBlock | None, mode: str):
         free_surface=True,
         water_depth=WATER_DEPTH,
         block=block,
-        fluid=FluidProperties(rho_water=RHO_WATER, rho_air=RHO_AIR, gravity=(0.0, 0.0, -G)),
+        fluid=CaseFluid(rho_water=RHO_WATER, rho_air=RHO_AIR, gravity=(0.0, 0.0, -G)),
         run=RunControl(
             solver=solver, end_time=1.0, delta_t=1e-3, write_interval=1.0, max_delta_t=0.01
         ),

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import re
 import signal
-import threading
 import time
 from pathlib import Path
 
@@ -41,6 +40,7 @@ from coupling.foam.runner import LongRunningSolver, decompose, mpirun_prefix, re
 from coupling.foam.scene import FoamScene, load_foam_scene, write_resolved_foam_scene
 from coupling.runs.progress import Progress
 from coupling.runs.run_folder import RunFolder, RunFolderError
+from coupling.runs.signals import StopSignals
 from coupling.scene.schema import RESOLVED_SCENE_NAME, SceneError
 
 #: Name of the OpenFOAM case folder inside the run folder (as for coupled runs).
@@ -71,35 +71,6 @@ class FoamRunInterrupted(RuntimeError):
         super().__init__(message)
         self.signum = int(signum)
         self.exit_code = 128 + self.signum
-
-
-class _StopSignals:
-    """SIGINT/SIGTERM while the solver runs set a flag; elsewhere they interrupt at once.
-
-    Installed in the main thread only (elsewhere Python allows no handlers).
-    """
-
-    def __init__(self):
-        self.signum: int | None = None
-        self.armed = False
-        self._previous: dict[int, object] = {}
-
-    def _handler(self, signum, frame):
-        if self.signum is None:
-            self.signum = signum
-        if not self.armed:
-            raise FoamRunInterrupted(f"stopped by {signal.Signals(signum).name}", signum)
-
-    def __enter__(self) -> _StopSignals:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._previous[sig] = signal.signal(sig, self._handler)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-        self._previous = {}
 
 
 class _LogFollower:
@@ -239,7 +210,9 @@ class FoamRun:
             On SIGINT or SIGTERM.
         """
         self.check_installed()
-        with _StopSignals() as stop:
+        with StopSignals(
+            lambda signum: FoamRunInterrupted(f"stopped by {signal.Signals(signum).name}", signum)
+        ) as stop:
             if self.resume:
                 self._check_resumable()
             with RunFolder(
@@ -277,7 +250,7 @@ class FoamRun:
         times = time_directories(root)
         return times[-1][0] if times else 0.0
 
-    def _solve(self, stop: _StopSignals) -> None:
+    def _solve(self, stop: StopSignals) -> None:
         """Run the solver to its end time, with progress lines; raise on failure or signal."""
         app = self.scene.solver
         t0 = self._start_time()
