@@ -38,6 +38,27 @@ from coupling.foam.scene import is_foam_scene, load_foam_scene
 from coupling.runs.run_folder import RunFolderError
 from coupling.scene.schema import SceneError, load_scene
 
+EXIT_STATUS = """exit status:
+  0    done
+  1    an OpenFOAM application of a fluid-only scene failed (named, with its log tail)
+  2    bad input, before anything is written (scene, output folder, --resume, run size,
+       OpenFOAM or the solver not installed)
+  3    DEM fault (a body non-finite or faster than run.max_speed, bodies leaving the domain)
+  4    operating-system error while writing (e.g. a full disk); the last checkpoint is kept
+  5    the coupled fluid solver died, hung or diverged; the last checkpoint is kept
+  128+ stopped by a signal (130 SIGINT, 143 SIGTERM) after a final checkpoint"""
+
+
+def _version() -> str:
+    """The installed distribution's version (the checkout's pyproject when not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("gravelfoam")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 #: The scene a run folder holds (``gravelfoam run DIR --resume``).
 RESOLVED_SCENE = "scene.resolved.toml"
 
@@ -122,27 +143,60 @@ def _post(dirs, reference):
 
 def main(argv=None):
     """Entry point of the console script; returns the exit status."""
-    parser = argparse.ArgumentParser(prog="gravelfoam", description=__doc__.split("\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="run one scene")
-    run.add_argument("scene", type=Path, help="scene file, or a run folder with --resume")
+    parser = argparse.ArgumentParser(
+        prog="gravelfoam",
+        description="CFD-DEM slope-failure runs: a Numba DEM of gravel clumps with OpenFOAM "
+        "(demInterFoam) water and air.",
+        epilog=EXIT_STATUS,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"gravelfoam {_version()}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    run = sub.add_parser(
+        "run",
+        help="check and run one scene (dry, quiescent water or coupled CFD-DEM)",
+        description="Check the scene, then run it into --out: particles.h5, ParaView files, "
+        "the resolved scene, the run marker and checkpoints.",
+        epilog=EXIT_STATUS,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    run.add_argument("scene", type=Path, help="scene file (TOML), or a run folder with --resume")
     run.add_argument("--out", type=Path, help="output folder (default with --resume: the folder)")
     mode = run.add_mutually_exclusive_group()
     mode.add_argument("--overwrite", action="store_true", help="replace a run in --out")
     mode.add_argument(
         "--resume", action="store_true", help="continue the run in --out from its last checkpoint"
     )
-    post = sub.add_parser("post", help="post-process run folders")
-    post.add_argument("dirs", type=Path, nargs="+")
-    post.add_argument("--reference", type=Path)
-    case = sub.add_parser("case", help="run scenes and post-process them together")
-    case.add_argument("scenes", type=Path, nargs="+")
-    case.add_argument("--out", type=Path, required=True)
-    case.add_argument("--overwrite", action="store_true")
-    case.add_argument("--reference", type=Path)
-    foam = sub.add_parser("foam", help="generate and run a fluid-only OpenFOAM scene")
-    foam.add_argument("scene", type=Path)
-    foam.add_argument("--out", type=Path, required=True)
+    post = sub.add_parser(
+        "post",
+        help="post-process run folders: metrics, figures, report",
+        description="Read run folders (particles.h5 and the resolved scene) and write "
+        "results/metrics.json, figures and report.md into the first one.",
+    )
+    post.add_argument("dirs", type=Path, nargs="+", help="run folders (one or two: compared)")
+    post.add_argument("--reference", type=Path, help="TOML of the paper's numbers to compare with")
+    case = sub.add_parser(
+        "case",
+        help="run several scenes into ROOT/<name>, then post-process them together",
+        description="Check every scene first (distinct names, each run set up as far as it "
+        "can be without writing), then run them one after the other and post-process.",
+        epilog=EXIT_STATUS,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    case.add_argument("scenes", type=Path, nargs="+", help="scene files (TOML)")
+    case.add_argument("--out", type=Path, required=True, help="root folder of the runs")
+    case.add_argument("--overwrite", action="store_true", help="replace runs already in ROOT")
+    case.add_argument("--reference", type=Path, help="TOML of the paper's numbers to compare with")
+    foam = sub.add_parser(
+        "foam",
+        help="generate and run a fluid-only OpenFOAM scene",
+        description="Write the case of a [foam_case] scene into DIR/fluid and run blockMesh, "
+        "setFields, (decomposePar,) the solver and (reconstructPar), each with log.<app>.",
+        epilog=EXIT_STATUS,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    foam.add_argument("scene", type=Path, help="fluid-only scene file (TOML)")
+    foam.add_argument("--out", type=Path, required=True, help="output folder")
     foam_mode = foam.add_mutually_exclusive_group()
     foam_mode.add_argument("--overwrite", action="store_true", help="replace a run in --out")
     foam_mode.add_argument(
