@@ -57,12 +57,19 @@ def source_hash(root=None):
 
 
 def _cache_dir():
+    """``$GRAVELFOAM_NUMBA_CACHE``, else ``<build>/numba-cache`` of a writable checkout
+    (``$GRAVELFOAM_BUILD_DIR`` when set), else ``$XDG_CACHE_HOME/gravelfoam/numba``; then
+    the :func:`source_hash` subfolder. An installed package never writes into site-packages.
+    """
     base = os.environ.get("GRAVELFOAM_NUMBA_CACHE")
+    root = Path(__file__).resolve().parent.parent
+    if base is None and os.environ.get("GRAVELFOAM_BUILD_DIR"):
+        base = Path(os.environ["GRAVELFOAM_BUILD_DIR"]).expanduser() / "numba-cache"
+    if base is None and (root / "pyproject.toml").is_file() and os.access(root, os.W_OK):
+        base = root / "build" / "numba-cache"
     if base is None:
-        repo_build = Path(__file__).resolve().parent.parent / "build"
-        base = repo_build / "numba-cache"
-        if not os.access(repo_build.parent, os.W_OK):
-            base = Path.home() / ".cache" / "gravelfoam" / "numba"
+        cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        base = Path(cache) / "gravelfoam" / "numba"
     return str(Path(base) / source_hash())
 
 

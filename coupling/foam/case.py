@@ -45,10 +45,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
+from coupling.foam.paths import templates_dir
 from dem.atomic_write import write_text_atomic
 
 #: Root of the case templates.
-TEMPLATE_ROOT = Path(__file__).resolve().parents[2] / "foamcase_templates"
+TEMPLATE_ROOT = templates_dir()
 #: Template folder shared by all case kinds (copied first).
 COMMON_TEMPLATE = "common"
 #: Name of the generated parameter dictionary, relative to the case folder.

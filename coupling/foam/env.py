@@ -56,8 +56,10 @@ def project_root() -> Path:
 
 
 def foam_build_dir() -> Path:
-    """Return the project-local OpenFOAM build folder (``<root>/build/foam``)."""
-    return project_root() / "build" / "foam"
+    """The OpenFOAM build folder: ``<build>/foam`` (:func:`coupling.foam.paths.build_dir`)."""
+    from coupling.foam.paths import build_dir
+
+    return build_dir() / "foam"
 
 
 def user_appbin() -> Path:

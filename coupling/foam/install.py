@@ -54,12 +54,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from coupling.foam.paths import build_dir, templates_dir
 from dem.atomic_write import write_text_atomic
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
+"""Where relative paths in messages start (a checkout's root)."""
 SOLVER_NAME = "demInterFoam"
-SOLVER_TEMPLATE_DIR = PROJECT_ROOT / "foamcase_templates" / "solver" / SOLVER_NAME
-BUILD_DIR = PROJECT_ROOT / "build"
+SOLVER_TEMPLATE_DIR = templates_dir() / "solver" / SOLVER_NAME
+BUILD_DIR = build_dir()
 FOAM_BUILD_DIR = BUILD_DIR / "foam"
 SOURCE_PARENT_DIR = BUILD_DIR / "openfoam-src"
 #: Name of the lock file in ``BUILD_DIR`` that one set-up at a time holds.
@@ -137,6 +139,14 @@ def _tail(path: Path, n_lines: int = LOG_TAIL_LINES) -> str:
     except OSError:
         return "(no log)"
     return "\n".join(lines[-n_lines:])
+
+
+def _shown(path: Path) -> Path:
+    """``path`` relative to the checkout when it lies in it, else as it is."""
+    try:
+        return path.relative_to(PROJECT_ROOT)
+    except ValueError:
+        return path
 
 
 def _write_atomic(path: Path, text: str) -> None:
@@ -219,7 +229,7 @@ def _run_step(
     """
     FOAM_BUILD_DIR.mkdir(parents=True, exist_ok=True)
     log_path = FOAM_BUILD_DIR / f"log.{step}"
-    _log(f"{step}: {' '.join(args)}  (log: {log_path.relative_to(PROJECT_ROOT)})", quiet)
+    _log(f"{step}: {' '.join(args)}  (log: {_shown(log_path)})", quiet)
     with open(log_path, "w") as log:
         try:
             result = subprocess.run(
@@ -435,7 +445,7 @@ def ensure_source(pkg: InstalledPackage, quiet: bool = False) -> Path:
     tree = source_tree(pkg)
     key = f"{pkg.source_name}={pkg.source_version}\n"
     if _stamp_ok("source", key) and (tree / "wmake" / "wmake").is_file():
-        _log(f"source: present ({tree.relative_to(PROJECT_ROOT)})", quiet)
+        _log(f"source: present ({_shown(tree)})", quiet)
         return tree
     ensure_build_tools(quiet)
     ensure_deb_src(pkg, quiet)
@@ -600,7 +610,7 @@ def solver_is_current() -> bool:
 def build_solver(tree: Path, quiet: bool = False) -> Path:
     """Copy the solver sources to ``build/foam/src`` and compile them with wmake."""
     if solver_is_current():
-        _log(f"wmake: {SOLVER_NAME} up to date ({solver_path().relative_to(PROJECT_ROOT)})", quiet)
+        _log(f"wmake: {SOLVER_NAME} up to date ({_shown(solver_path())})", quiet)
         return solver_path()
     key = _solver_key(tree)
     _stamp("solver").unlink(missing_ok=True)  # the binary is about to change
