@@ -33,20 +33,20 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from coupling.errors import FoamNotInstalledError
-from coupling.foam_case import (
+from coupling.foam.case import (
+    CaseFluid,
     ColumnCase,
     CouplingSettings,
-    FluidProperties,
     Numerics,
     RunControl,
     SolidBlock,
     generate_case,
     time_directories,
 )
-from coupling.foam_env import foam_environment
-from coupling.foam_io import read_field, read_internal_field, read_poly_mesh
-from coupling.foam_runner import run_app
+from coupling.foam.env import foam_environment
+from coupling.foam.errors import FoamNotInstalledError
+from coupling.foam.fields import read_field, read_internal_field, read_poly_mesh
+from coupling.foam.runner import run_app
 
 try:
     foam_environment()
@@ -85,7 +85,7 @@ def ergun_ksl(u_s: float) -> float:
 def dem_solver_built() -> bool:
     """True when demInterFoam is built (``make openfoam`` rebuilds it when its sources change)."""
     try:
-        from coupling.foam_setup import solver_path
+        from coupling.foam.install import solver_path
 
         return solver_path().is_file()
     except Exception:  # no setup module or a half-made build tree
@@ -136,7 +136,7 @@ def run_column(tmp_path, reynolds: float, cell: float = CELL) -> ColumnResult:
         outlet_pressure=0.0,
         free_surface=False,
         block=SolidBlock(z_min=Z_MIN, z_max=Z_MAX, alpha_solid=ALPHA_SOLID, ksl=ergun_ksl(u_s)),
-        fluid=FluidProperties(rho_water=RHO, mu_water=MU),
+        fluid=CaseFluid(rho_water=RHO, mu_water=MU),
         run=RunControl(
             solver="demInterFoam",
             end_time=1.0,

@@ -13,19 +13,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coupling.errors import FoamNotInstalledError
-from coupling.foam_case import (
+from coupling.foam.case import (
+    CaseFluid,
     ColumnCase,
     CouplingSettings,
-    FluidProperties,
     RunControl,
     SolidBlock,
     generate_case,
     time_directories,
 )
-from coupling.foam_env import foam_environment
-from coupling.foam_io import read_internal_field, read_poly_mesh
-from coupling.foam_runner import run_app
+from coupling.foam.env import foam_environment
+from coupling.foam.errors import FoamNotInstalledError
+from coupling.foam.fields import read_internal_field, read_poly_mesh
+from coupling.foam.runner import run_app
 
 try:
     foam_environment()
@@ -51,7 +51,7 @@ MAX_SPEED = 1e-6
 def dem_solver_built() -> bool:
     """True when demInterFoam is built (``make openfoam`` rebuilds it when its sources change)."""
     try:
-        from coupling.foam_setup import solver_path
+        from coupling.foam.install import solver_path
 
         return solver_path().is_file()
     except Exception:  # no setup module or a half-made build tree
@@ -71,7 +71,7 @@ def run_tank(tmp_path, solver: str, block: SolidBlock | None, mode: str):
         free_surface=True,
         water_depth=WATER_DEPTH,
         block=block,
-        fluid=FluidProperties(rho_water=RHO_WATER, rho_air=RHO_AIR, gravity=(0.0, 0.0, -G)),
+        fluid=CaseFluid(rho_water=RHO_WATER, rho_air=RHO_AIR, gravity=(0.0, 0.0, -G)),
         run=RunControl(
             solver=solver, end_time=1.0, delta_t=1e-3, write_interval=1.0, max_delta_t=0.01
         ),

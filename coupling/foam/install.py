@@ -1,6 +1,6 @@
 """Idempotent set-up of OpenFOAM v1912 and the coupled solver ``demInterFoam``.
 
-``python -m coupling.foam_setup`` (called by ``make openfoam``) does, step by step and only
+``python -m coupling.foam.install`` (called by ``make openfoam``) does, step by step and only
 what is missing:
 
 1. ``openfoam``: install Debian's ``openfoam`` package when ``/usr/bin/interFoam`` or
@@ -54,12 +54,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from coupling.foam.paths import build_dir, templates_dir
 from dem.atomic_write import write_text_atomic
 
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+"""Where relative paths in messages start (a checkout's root)."""
 SOLVER_NAME = "demInterFoam"
-SOLVER_TEMPLATE_DIR = PROJECT_ROOT / "foamcase_templates" / "solver" / SOLVER_NAME
-BUILD_DIR = PROJECT_ROOT / "build"
+SOLVER_TEMPLATE_DIR = templates_dir() / "solver" / SOLVER_NAME
+BUILD_DIR = build_dir()
 FOAM_BUILD_DIR = BUILD_DIR / "foam"
 SOURCE_PARENT_DIR = BUILD_DIR / "openfoam-src"
 #: Name of the lock file in ``BUILD_DIR`` that one set-up at a time holds.
@@ -83,11 +85,11 @@ class FoamSetupError(RuntimeError):
     """OpenFOAM or the coupled solver is missing or could not be set up.
 
     The message names the failed step, quotes the tail of its log, and says to run
-    ``make openfoam`` (which calls ``python -m coupling.foam_setup``).
+    ``make openfoam`` (which calls ``python -m coupling.foam.install``).
     """
 
     def __init__(self, message: str):
-        super().__init__(f"{message}\nRun `make openfoam` (python -m coupling.foam_setup).")
+        super().__init__(f"{message}\nRun `make openfoam` (python -m coupling.foam.install).")
 
 
 @dataclass(frozen=True)
@@ -137,6 +139,14 @@ def _tail(path: Path, n_lines: int = LOG_TAIL_LINES) -> str:
     except OSError:
         return "(no log)"
     return "\n".join(lines[-n_lines:])
+
+
+def _shown(path: Path) -> Path:
+    """``path`` relative to the checkout when it lies in it, else as it is."""
+    try:
+        return path.relative_to(PROJECT_ROOT)
+    except ValueError:
+        return path
 
 
 def _write_atomic(path: Path, text: str) -> None:
@@ -219,7 +229,7 @@ def _run_step(
     """
     FOAM_BUILD_DIR.mkdir(parents=True, exist_ok=True)
     log_path = FOAM_BUILD_DIR / f"log.{step}"
-    _log(f"{step}: {' '.join(args)}  (log: {log_path.relative_to(PROJECT_ROOT)})", quiet)
+    _log(f"{step}: {' '.join(args)}  (log: {_shown(log_path)})", quiet)
     with open(log_path, "w") as log:
         try:
             result = subprocess.run(
@@ -392,7 +402,7 @@ def ensure_deb_src(pkg: InstalledPackage, quiet: bool = False) -> None:
     signed_by = _signed_by_for(uri)
     if signed_by:
         stanza.append(f"Signed-By: {signed_by}")
-    text = "# written by gravelfoam coupling/foam_setup.py\n" + "\n".join(stanza) + "\n"
+    text = "# written by gravelfoam coupling/foam/install.py\n" + "\n".join(stanza) + "\n"
     if not _is_root():
         raise FoamSetupError(
             "step 'source': apt has no deb-src entry for the installed openfoam; as root write "
@@ -435,7 +445,7 @@ def ensure_source(pkg: InstalledPackage, quiet: bool = False) -> Path:
     tree = source_tree(pkg)
     key = f"{pkg.source_name}={pkg.source_version}\n"
     if _stamp_ok("source", key) and (tree / "wmake" / "wmake").is_file():
-        _log(f"source: present ({tree.relative_to(PROJECT_ROOT)})", quiet)
+        _log(f"source: present ({_shown(tree)})", quiet)
         return tree
     ensure_build_tools(quiet)
     ensure_deb_src(pkg, quiet)
@@ -600,7 +610,7 @@ def solver_is_current() -> bool:
 def build_solver(tree: Path, quiet: bool = False) -> Path:
     """Copy the solver sources to ``build/foam/src`` and compile them with wmake."""
     if solver_is_current():
-        _log(f"wmake: {SOLVER_NAME} up to date ({solver_path().relative_to(PROJECT_ROOT)})", quiet)
+        _log(f"wmake: {SOLVER_NAME} up to date ({_shown(solver_path())})", quiet)
         return solver_path()
     key = _solver_key(tree)
     _stamp("solver").unlink(missing_ok=True)  # the binary is about to change
@@ -706,7 +716,7 @@ def _setup_steps(quiet: bool) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Command-line entry point: ``python -m coupling.foam_setup [--quiet]``."""
+    """Command-line entry point: ``python -m coupling.foam.install [--quiet]``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
     args = parser.parse_args(argv)

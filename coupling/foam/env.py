@@ -30,7 +30,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from coupling.errors import FoamNotInstalledError
+from coupling.foam.errors import FoamNotInstalledError
 
 #: Installation folder of the Debian OpenFOAM package (its ``etc`` lives below).
 OPENFOAM_PROJECT_DIR = Path("/usr/share/openfoam")
@@ -52,12 +52,14 @@ _INSTALL_HINT = "run `make openfoam`"
 
 def project_root() -> Path:
     """Return the root folder of the gravelfoam checkout (the folder holding ``coupling``)."""
-    return Path(__file__).resolve().parents[1]
+    return Path(__file__).resolve().parents[2]
 
 
 def foam_build_dir() -> Path:
-    """Return the project-local OpenFOAM build folder (``<root>/build/foam``)."""
-    return project_root() / "build" / "foam"
+    """The OpenFOAM build folder: ``<build>/foam`` (:func:`coupling.foam.paths.build_dir`)."""
+    from coupling.foam.paths import build_dir
+
+    return build_dir() / "foam"
 
 
 def user_appbin() -> Path:

@@ -2,7 +2,7 @@
 
 A fluid-only scene runs OpenFOAM alone, with no particles: ``gravelfoam foam SCENE --out DIR``
 (or ``gravelfoam run``, which recognises it) generates the case from
-``foamcase_templates/`` and runs it (:mod:`coupling.foam_run`). The file is::
+``foamcase_templates/`` and runs it (:mod:`coupling.runs.fluid_only`). The file is::
 
     kind = "fluid"                     # optional marker; the [foam_case] table is what counts
     name = "foam_dambreak"             # [A-Za-z0-9_-]{1,64}
@@ -18,18 +18,18 @@ A fluid-only scene runs OpenFOAM alone, with no particles: ``gravelfoam foam SCE
     [foam_case.run]                    # solver, end_time, delta_t, write_interval,
                                        # adjust_time_step, max_co, max_alpha_co, max_delta_t,
                                        # write_format, write_precision, n_procs, turbulence
-    [foam_case.numerics]               # the fields of coupling.foam_case.Numerics
+    [foam_case.numerics]               # the fields of coupling.foam.case.Numerics
     [foam_case.coupling]               # mode = none | static, resolved, eps_min,
                                        # direct_forcing_factor
 
-The keys are the attributes of :class:`coupling.foam_case.SlopeCase`,
-:class:`~coupling.foam_case.ColumnCase`, :class:`~coupling.foam_case.DamBreakCase` and their
+The keys are the attributes of :class:`coupling.foam.case.SlopeCase`,
+:class:`~coupling.foam.case.ColumnCase`, :class:`~coupling.foam.case.DamBreakCase` and their
 settings classes, with the same defaults and ranges (SI units); a missing key takes the
 dataclass default, except ``cell_size``, which is required (the slope's default geometry at
 a guessed cell size could be a mesh of millions of cells). The parsed scene is a frozen
 :class:`FoamScene` holding the validated case dataclass.
 
-Errors are :class:`coupling.config.SceneError`, in the style of DEM scenes (the same
+Errors are :class:`coupling.scene.schema.SceneError`, in the style of DEM scenes (the same
 ``_Table`` helpers): the file, the key path (``foam_case.run.max_co``), the value and the
 allowed range or choices; unknown keys get a did-you-mean. Checking stops at the first
 problem. Decisions written down here:
@@ -45,13 +45,13 @@ problem. Decisions written down here:
   the nearest cell sizes that fit.
 * **Keys that would do nothing are errors**, so a mistake is not silent: the slope's ``top``
   and ``water_depth`` only apply with / without a free surface as documented in
-  :class:`~coupling.foam_case.SlopeCase`; the column's ``inlet_velocity`` needs
+  :class:`~coupling.foam.case.SlopeCase`; the column's ``inlet_velocity`` needs
   ``bottom = "inlet"``, ``outlet_pressure`` a top ``"outlet"`` or ``"atmosphere"``,
   ``water_depth`` a free surface; ``[foam_case.block]`` needs ``coupling.mode = "static"``.
 * **Solver.** ``coupling.mode = "static"`` (porous block: alphaSolid, Ksl read once) and
   ``coupling.resolved`` need ``run.solver = "demInterFoam"``; the stock ``interFoam``
   ignores ``couplingProperties``. ``mode = "exchange"`` is not offered: it needs a DEM peer
-  (coupled scenes, :mod:`coupling.config`).
+  (coupled scenes, :mod:`coupling.scene.schema`).
 * **Run control.** ``delta_t`` and ``write_interval`` may not exceed ``end_time``, and
   ``end_time`` must be a whole number of write intervals (so the final state is written);
   with ``adjust_time_step = false`` the write interval must be a whole number of steps.
@@ -72,7 +72,18 @@ from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 
-from coupling.config import (
+from coupling.foam.case import (
+    CaseFluid,
+    CaseParameterError,
+    ColumnCase,
+    CouplingSettings,
+    DamBreakCase,
+    Numerics,
+    RunControl,
+    SlopeCase,
+    SolidBlock,
+)
+from coupling.scene.schema import (
     _NAME_PATTERN,
     _REQUIRED,
     RESOLVED_SCENE_NAME,
@@ -80,18 +91,8 @@ from coupling.config import (
     _num,
     _Table,
 )
-from coupling.foam_case import (
-    CaseParameterError,
-    ColumnCase,
-    CouplingSettings,
-    DamBreakCase,
-    FluidProperties,
-    Numerics,
-    RunControl,
-    SlopeCase,
-    SolidBlock,
-)
-from coupling.toml_write import dumps_toml, write_text_atomic
+from coupling.scene.toml_write import dumps_toml
+from dem.atomic_write import write_text_atomic
 
 __all__ = [
     "FoamScene",
@@ -283,22 +284,22 @@ def _positive(t: _Table, cls, key: str, hi: float) -> float:
 # --------------------------------------------------------------------------- settings
 
 
-def _read_fluid(case_t: _Table) -> FluidProperties:
+def _read_fluid(case_t: _Table) -> CaseFluid:
     t = case_t.sub("fluid")
-    t.expect_keys(tuple(f.name for f in fields(FluidProperties)))
-    gravity = t.vec("gravity", list(_default(FluidProperties, "gravity")))
+    t.expect_keys(tuple(f.name for f in fields(CaseFluid)))
+    gravity = t.vec("gravity", list(_default(CaseFluid, "gravity")))
     for i, g in enumerate(gravity):
         if abs(g) > 100.0:
             raise t.error(
                 "gravity", t.data["gravity"], f"component {i} out of range: must be in [-100, 100]"
             )
-    return FluidProperties(
-        rho_water=_positive(t, FluidProperties, "rho_water", 1e5),
-        mu_water=_positive(t, FluidProperties, "mu_water", 1e3),
-        rho_air=_positive(t, FluidProperties, "rho_air", 1e5),
-        mu_air=_positive(t, FluidProperties, "mu_air", 1e3),
+    return CaseFluid(
+        rho_water=_positive(t, CaseFluid, "rho_water", 1e5),
+        mu_water=_positive(t, CaseFluid, "mu_water", 1e3),
+        rho_air=_positive(t, CaseFluid, "rho_air", 1e5),
+        mu_air=_positive(t, CaseFluid, "mu_air", 1e3),
         surface_tension=t.number(
-            "surface_tension", _default(FluidProperties, "surface_tension"), 0.0, 1.0
+            "surface_tension", _default(CaseFluid, "surface_tension"), 0.0, 1.0
         ),
         gravity=gravity,
     )
@@ -708,7 +709,7 @@ def foam_scene_to_dict(scene: FoamScene) -> dict:
     Returns
     -------
     dict
-        Nested data that :func:`coupling.toml_write.dumps_toml` writes and
+        Nested data that :func:`coupling.scene.toml_write.dumps_toml` writes and
         :func:`foam_scene_from_dict` reads back to an equal scene (``None`` = key left out).
     """
     case = scene.case
@@ -723,7 +724,7 @@ def foam_scene_to_dict(scene: FoamScene) -> dict:
     table = {"case": case.kind, **{k: v for k, v in geometry.items() if v is not None}}
     if getattr(case, "block", None) is not None:
         table["block"] = _plain(case.block, _BLOCK_KEYS)
-    table["fluid"] = _plain(case.fluid, [f.name for f in fields(FluidProperties)])
+    table["fluid"] = _plain(case.fluid, [f.name for f in fields(CaseFluid)])
     table["run"] = _plain(case.run, [f.name for f in fields(RunControl)])
     table["numerics"] = _plain(case.numerics, [f.name for f in fields(Numerics)])
     table["coupling"] = _plain(case.coupling, _COUPLING_KEYS)

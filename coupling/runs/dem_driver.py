@@ -1,6 +1,6 @@
 """Run a scene whose fluid is ``"none"`` (dry DEM) or ``"quiescent"`` (still water, no CFD).
 
-Steps: check the scene and what the run needs (:mod:`coupling.run_budget`: DEM steps and
+Steps: check the scene and what the run needs (:mod:`coupling.scene.budget`: DEM steps and
 memory, refused in the constructor, before anything is written; the estimate is the first
 progress line), prepare and lock the output folder, write ``scene.resolved.toml``,
 build or pack the bodies (``packing.json`` reports the packing), then advance the DEM to
@@ -8,7 +8,7 @@ build or pack the bodies (``packing.json`` reports the packing), then advance th
 when the gate is still in place), with progress and an ETA on stderr; ParaView files
 (``vtk/particles.pvd``) are written from the particle file at the end.
 
-Checkpoints (:mod:`coupling.checkpoint`): with ``run.checkpoint_interval > 0`` the full DEM
+Checkpoints (:mod:`coupling.runs.checkpoint`): with ``run.checkpoint_interval > 0`` the full DEM
 state is saved to ``checkpoint.npz`` after the first output frame at or past each multiple of
 the interval (checkpoints fall on output times, so the particle file and the checkpoint agree).
 ``resume=True`` continues a run folder from its last complete checkpoint: the particle file is
@@ -26,43 +26,36 @@ one's id, position and time: the particle file keeps all N bodies, with the remo
 left, the run stops with :class:`DomainLeft`.
 """
 
-import json
 import math
-import os
 import signal
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
-from coupling.checkpoint import (
+from coupling.runs.checkpoint import (
     bodies_from_checkpoint,
     checkpoint_to_resume,
     restore_simulation,
     save_checkpoint,
 )
-from coupling.config import scene_to_dict, write_resolved_scene
-from coupling.progress import Progress
-from coupling.run_budget import check_run
-from coupling.run_folder import RunFolder, RunFolderError
-from coupling.scene_build import (
+from coupling.runs.progress import Progress
+from coupling.runs.run_folder import RunFolder, RunFolderError
+from coupling.runs.signals import StopSignals
+from coupling.scene.budget import check_run
+from coupling.scene.build import (
     contact_material,
     packing_of,
     shape_set,
     time_step,
     walls_of,
 )
-from coupling.toml_write import dumps_toml
+from coupling.scene.schema import scene_to_dict, write_resolved_scene
+from coupling.scene.toml_write import dumps_toml
+from dem.atomic_write import write_json_atomic
 from dem.output import ParticleFileWriter, export_paraview, read_particle_file
 from dem.simulation import ParticleFault, Simulation
 from dem.state import build_bodies
-
-
-def _write_json_atomic(path, data):
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
 
 
 class RunInterrupted(RuntimeError):
@@ -86,36 +79,6 @@ class RunInterrupted(RuntimeError):
         self.exit_code = 128 + self.signum
 
 
-class _StopSignals:
-    """Turn SIGINT/SIGTERM into a flag while the time loop runs (main thread only).
-
-    Outside the loop (``armed`` False) a signal raises KeyboardInterrupt at once, as Python's
-    default handler does.
-    """
-
-    def __init__(self):
-        self.signum = None
-        self.armed = False
-        self._previous = {}
-
-    def _handler(self, signum, frame):
-        if self.signum is None:
-            self.signum = signum
-        if not self.armed:
-            raise KeyboardInterrupt
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._previous[sig] = signal.signal(sig, self._handler)
-        return self
-
-    def __exit__(self, *exc):
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-        self._previous = {}
-
-
 #: DEM steps between checks for a stop signal.
 QUIESCENT_EVERY = 10
 STEPS_PER_CHECK = 200
@@ -132,7 +95,7 @@ class DemRun:
 
     Parameters
     ----------
-    scene : coupling.config.Scene
+    scene : coupling.scene.schema.Scene
     out_dir : str or Path
     overwrite : bool
     resume : bool
@@ -149,7 +112,7 @@ class DemRun:
         self.overwrite = overwrite
         self.resume = resume
         self.vtk = vtk
-        self._signals = _StopSignals()
+        self.signals = StopSignals()
         #: where messages go (progress line; the coupled driver adds its run.log)
         self.log = None
         self.material = contact_material(scene)
@@ -162,7 +125,7 @@ class DemRun:
         #: then shortens ``dt`` to divide its macro step (so a scene packs the same in every
         #: fluid mode)
         self.pack_dt = self.dt
-        #: bodies, steps and memory of the run (:func:`coupling.run_budget.check_run`); a
+        #: bodies, steps and memory of the run (:func:`coupling.scene.budget.check_run`); a
         #: coupled run sets it with its own step and fluid mesh
         self.estimate = None if scene.fluid == "coupled" else check_run(scene, self.shapes, self.dt)
         #: bodies of the movable bed (the first ones), from the packing or ``packing.json``
@@ -266,7 +229,7 @@ class DemRun:
         """
         s = self.scene
         with (
-            self._signals,
+            self.signals,
             RunFolder(self.out, s.name, overwrite=self.overwrite, resume=self.resume) as folder,
         ):
             scene_text = dumps_toml(scene_to_dict(s))
@@ -279,7 +242,7 @@ class DemRun:
                 write_resolved_scene(s, self.out)
                 self.progress.message(f"DEM step {self.dt:.4g} s; {self.dt_limit.describe()}")
                 (bodies, spheres), report = self._bodies()
-                _write_json_atomic(self.out / "packing.json", report)
+                write_json_atomic(self.out / "packing.json", report)
                 sim = self.simulation(bodies, spheres)
                 next_frame = 0
             fluid = self._fluid_model(sim)
@@ -380,18 +343,18 @@ class DemRun:
         last_ck = math.floor(sim.time / interval + 1e-9) if interval > 0 else 0
         # armed for the whole loop: a signal during output or a checkpoint is seen at the
         # next frame's advance, never as a KeyboardInterrupt in the middle of a write
-        self._signals.armed = True
+        self.signals.armed = True
         try:
             for k in range(first_frame, n_out + 1):
                 t_next = min(k * s.time.output_interval, s.time.end)
                 stopped = self._advance(sim, t_next, fluid)  # a pending signal: one chunk
                 if stopped:
                     self._checkpoint(sim, k, scene_text)
-                    name = signal.Signals(self._signals.signum).name
+                    name = signal.Signals(self.signals.signum).name
                     raise RunInterrupted(
                         f"{name}: run stopped at t = {sim.time:.6g} s (step {sim.n_steps}); "
                         f"checkpoint written, continue with --resume",
-                        self._signals.signum,
+                        self.signals.signum,
                     )
                 self._check_domain(sim, ("remove",))  # removed bodies are NaN from this frame
                 self._append(writer, sim)
@@ -405,12 +368,12 @@ class DemRun:
                         self._checkpoint(sim, k + 1, scene_text)
                         last_ck = n_ck
         finally:
-            self._signals.armed = False
+            self.signals.armed = False
 
     def _fluid_model(self, sim):
         if self.scene.fluid != "quiescent":
             return None
-        from coupling.quiescent import QuiescentFluid
+        from coupling.physics.quiescent import QuiescentFluid
 
         fp = self.scene.fluid_properties
         # loads every QUIESCENT_EVERY DEM steps: a lag far below the particles' response time
@@ -434,13 +397,13 @@ class DemRun:
                 if n <= 0:
                     return False
                 sim.step(min(n, STEPS_PER_CHECK))
-                if self._signals.signum is not None:
+                if self.signals.signum is not None:
                     return True
         while sim.time < t_next - 0.5 * sim.dt:
             fluid.apply(sim)
             n = max(1, min(fluid.every, int(round((t_next - sim.time) / sim.dt))))
             sim.step(n)
-            if self._signals.signum is not None:
+            if self.signals.signum is not None:
                 return True
         return False
 
