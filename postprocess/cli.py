@@ -4,7 +4,7 @@
 its metrics (``metrics.json``), figures (PNG) and ``report.md`` go to ``DIR/results/``
 (created). With two folders (e.g. the spheres run and the gravel run) each report also shows
 the other run's numbers. ``--reference`` names the paper's reference TOML (default
-``../shared/reference/seed_paper_results.toml`` relative to the repository; a missing file
+``postprocess/paper_results.toml`` (shipped with the package); a missing file
 leaves the paper column empty). Returns 0 on success, 2 on a usage error or a run file that
 cannot be read (missing, empty, not HDF5, truncated, foreign, no frame: one line
 ``gravelfoam: error: ...`` naming the file and the problem, and nothing is written).
@@ -57,14 +57,18 @@ def build_parser():
     return p
 
 
-def _check_dir(parser, d):
+class _FolderError(ValueError):
+    """A folder given to ``post`` that is not a run folder."""
+
+
+def _check_dir(d):
     if not d.is_dir():
-        parser.error(f"{d} is not a folder")
+        raise _FolderError(f"{d} is not a folder")
     if not (d / PARTICLE_FILE).is_file():
-        parser.error(f"{d} holds no {PARTICLE_FILE}")
+        raise _FolderError(f"{d} holds no {PARTICLE_FILE}: not a run folder")
     out = d / RESULTS_DIR
     if out.is_symlink() or (out.exists() and not out.is_dir()):
-        parser.error(f"{out} exists and is not a plain folder")
+        raise _FolderError(f"{out} exists and is not a plain folder")
     return d
 
 
@@ -88,15 +92,16 @@ def main(argv=None):
         return int(exc.code or 0)
     if len(args.dirs) > 2:
         parser.print_usage(sys.stderr)
-        print("gravelfoam post: give one or two run folders", file=sys.stderr)
+        print("gravelfoam: error: post: give one or two run folders", file=sys.stderr)
         return 2
     if args.gap is not None and not args.gap > 0:
-        print("gravelfoam post: --gap must be positive", file=sys.stderr)
+        print("gravelfoam: error: post: --gap must be positive", file=sys.stderr)
         return 2
     try:
-        dirs = [_check_dir(parser, d) for d in args.dirs]
-    except SystemExit as exc:
-        return int(exc.code or 2)
+        dirs = [_check_dir(d) for d in args.dirs]
+    except _FolderError as exc:
+        print(f"gravelfoam: error: post: {exc}", file=sys.stderr)
+        return 2
     reference = load_reference(args.reference)
     if args.reference is not None and not reference:
         print(

@@ -28,9 +28,8 @@ __all__ = [
     "jsonable",
 ]
 
-DEFAULT_REFERENCE = (
-    Path(__file__).resolve().parents[1] / ".." / "shared" / "reference" / "seed_paper_results.toml"
-)
+DEFAULT_REFERENCE = Path(__file__).resolve().parent / "paper_results.toml"
+"""The paper's numbers, shipped with the package."""
 
 
 def load_reference(path=None):
@@ -39,7 +38,7 @@ def load_reference(path=None):
     Parameters
     ----------
     path : str or Path, optional
-        Default: ``../shared/reference/seed_paper_results.toml`` relative to the repository.
+        Default: ``postprocess/paper_results.toml``, shipped with the package.
 
     Returns
     -------
