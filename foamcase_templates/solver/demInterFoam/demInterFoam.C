@@ -170,12 +170,25 @@ int main(int argc, char *argv[])
 
         if (exchangeMode)
         {
-            // Land exactly on the end of the macro step (last step shortened)
+            // Land exactly on the end of the macro step in equal steps: the steps left are
+            // the time left over deltaT, rounded up unless within 1 % above a whole number
+            // (as Time::adjustDeltaT does for write times). Shortening only a step longer
+            // than the time left made slivers: runTime.value() is a running sum of deltaT
+            // and falls behind the DEM's end times (n + 1) dt_macro by round-off (5.5e-13 s
+            // after 9985 steps of 5e-4 s); once that passed the end tolerance below, an
+            // extra step of 5.5e-13 s was taken, whose pressure (1/deltaT terms) reached
+            // 1e11 Pa/m with U unchanged, and -V grad p gave a 40 mm sphere 7e6 N.
             const scalar remaining = macroEndTime - runTime.value();
-            if (runTime.deltaTValue() > remaining)
+            const scalar nSteps = remaining/runTime.deltaTValue();
+            if (remaining > 0 && nSteps < 1e9)
             {
-                deltaTBeforeClamp = runTime.deltaTValue();
-                runTime.setDeltaT(remaining, false);
+                const label nLeft = max(label(nSteps + 0.99), label(1));
+                const scalar deltaTEven = remaining/nLeft;
+                if (deltaTEven != runTime.deltaTValue())
+                {
+                    deltaTBeforeClamp = runTime.deltaTValue();
+                    runTime.setDeltaT(deltaTEven, false);
+                }
             }
         }
 
