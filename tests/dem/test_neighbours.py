@@ -22,17 +22,6 @@ cases = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(cases)
 
 
-def _brute_pairs(pos, radius, body, skin, period_y):
-    d = pos[None, :, :] - pos[:, None, :]
-    if period_y > 0:
-        d[..., 1] -= period_y * np.rint(d[..., 1] / period_y)
-    dist = np.linalg.norm(d, axis=2)
-    cut = radius[:, None] + radius[None, :] + skin
-    i, j = np.nonzero((dist < cut) & (body[:, None] != body[None, :]))
-    keep = i < j
-    return set(zip(i[keep].tolist(), j[keep].tolist(), strict=True))
-
-
 def _listed_pairs(nl):
     rows = np.repeat(np.arange(nl.row_start.shape[0] - 1), np.diff(nl.row_start))
     return set(zip(rows.tolist(), nl.neighbours.tolist(), strict=True))
@@ -51,7 +40,7 @@ def test_verlet_list_equals_brute_force(periodic):
     period = hi[1] if periodic else 0.0
     nl = VerletList(lo, hi, 2 * radius.max(), skin, period, 3)
     nl.build(pos, radius, body)
-    expected = _brute_pairs(pos, radius, body, skin, period)
+    expected = cases.brute_pairs(pos, radius, body, skin, period)
     assert _listed_pairs(nl) == expected
     if periodic:  # some pairs really cross the boundary
         assert any(abs(pos[i, 1] - pos[j, 1]) > hi[1] / 2 for i, j in expected)
@@ -134,7 +123,7 @@ def test_contacts_match_brute_force_during_a_run_with_sorting_and_clumps():
         sim.step(200)
         sp = sim.sph_pos
         r = sim.spheres.radius
-        touching = _brute_pairs(sp, r, sim.spheres.body, 0.0, hi[1])
+        touching = cases.brute_pairs(sp, r, sim.spheres.body, 0.0, hi[1])
         listed = _listed_pairs(sim.neighbours)
         assert touching <= listed  # every touching pair is in the list
         # every touching pair carries a tangential history (it has slid at least a bit)
