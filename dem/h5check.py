@@ -42,12 +42,13 @@ A file with these flags is opened like this:
 A file open for writing by a *foreign* SWMR writer (not gravelfoam's, so without the
 sidecar lock) cannot be told from a killed one: do not point gravelfoam at it.
 
-:func:`check_layout` then checks the layout of format version 1 (see :mod:`dem.output`) and
-counts the committed frames. Every refusal is a :class:`ParticleFileError` naming the file and
-what is wrong with it.
+This module knows nothing of the run file's layout (:mod:`dem.particle_file` checks it): the
+callers name the datasets whose first axis counts frames (``frame_datasets``), all that the
+check of a file shorter than its superblock says needs. Every refusal is a
+:class:`ParticleFileError` naming the file and what is wrong with it.
 
-This module needs only the standard library, NumPy and h5py (no Numba), so that
-:mod:`postprocess` may use it.
+This module needs only the standard library and h5py (no Numba), so that :mod:`postprocess`
+may use it.
 """
 
 import fcntl
@@ -59,15 +60,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
-import numpy as np
 
 __all__ = [
-    "FORMAT_VERSION",
-    "SERIES_WIDTH",
     "ParticleFileError",
     "PatchedSuperblockFile",
     "Superblock",
-    "check_layout",
     "clear_stale_flags",
     "lookup3",
     "open_killed_run_file",
@@ -76,11 +73,6 @@ __all__ = [
     "writer_alive",
     "writer_lock_path",
 ]
-
-#: The layout version the readers read and the writer writes.
-FORMAT_VERSION = 1
-#: Components per body of each time series.
-SERIES_WIDTH = {"position": 3, "velocity": 3, "quaternion": 4, "angular_velocity": 3}
 
 _SIGNATURE = b"\x89HDF\r\n\x1a\n"
 _WRITE_ACCESS = 0x01  # superblock v3 status flags (HDF5 H5F_SUPER_WRITE_ACCESS)
@@ -296,7 +288,7 @@ def _patched_superblock(block, sb):
 
 
 def writer_lock_path(path):
-    """The sidecar a live :class:`dem.output.ParticleFileWriter` holds locked: ``.<name>.lock``."""
+    """The sidecar ``.<name>.lock`` a live run file writer holds locked."""
     path = Path(path)
     return path.with_name(f".{path.name}.lock")
 
@@ -465,11 +457,10 @@ def _h5_open(path, swmr):
         raise ParticleFileError(f"{path} cannot be opened as an HDF5 file: {exc}") from None
 
 
-def _committed_chunks_inside(f, sb, path):
+def _committed_chunks_inside(f, sb, path, frame_datasets):
     """Raise unless every chunk of the committed frames lies inside the file."""
-    series = ["time"] + [f"bodies/{s}" for s in SERIES_WIDTH]
-    n = min(f[name].shape[0] for name in series)
-    for name in series:
+    n = min(f[name].shape[0] for name in frame_datasets)
+    for name in frame_datasets:
         outside = []
 
         def visit(info, outside=outside):
@@ -485,12 +476,16 @@ def _committed_chunks_inside(f, sb, path):
             )
 
 
-def open_killed_run_file(path, *, repair=True, writer_lock_held=False):
+def open_killed_run_file(path, *, frame_datasets, repair=True, writer_lock_held=False):
     """Open a run file whose writer died with its "open for writing" flags set.
 
     Parameters
     ----------
     path : str or Path
+    frame_datasets : sequence of str
+        The datasets whose first axis counts frames; a frame is committed once all of them
+        hold it. A file shorter than its superblock says is read only if every chunk of the
+        committed frames lies inside it.
     repair : bool, optional
         Clear the flags in place where that is safe (:func:`clear_stale_flags`).
     writer_lock_held : bool, optional
@@ -523,7 +518,7 @@ def open_killed_run_file(path, *, repair=True, writer_lock_held=False):
         raise ParticleFileError(f"{path} cannot be opened as an HDF5 file: {exc}") from None
     if sb.file_size < sb.eof:
         try:
-            _committed_chunks_inside(f, sb, path)
+            _committed_chunks_inside(f, sb, path, frame_datasets)
         except (OSError, RuntimeError, KeyError, TypeError, ValueError) as exc:
             f.close()
             if isinstance(exc, ParticleFileError):
@@ -532,12 +527,14 @@ def open_killed_run_file(path, *, repair=True, writer_lock_held=False):
     return f
 
 
-def open_run_file(path, *, repair=True):
+def open_run_file(path, *, frame_datasets, repair=True):
     """Open a particle run file read-only without any risk of a hang (see the module text).
 
     Parameters
     ----------
     path : str or Path
+    frame_datasets : sequence of str
+        The datasets whose first axis counts frames (see :func:`open_killed_run_file`).
     repair : bool, optional
         Clear the stale flags of a killed writer (so that plain HDF5 programs read the file
         again). False: change nothing.
@@ -558,7 +555,7 @@ def open_run_file(path, *, repair=True):
             raise _truncated(path, sb)
         return _h5_open(path, swmr=False)
     if not writer_alive(path):
-        return open_killed_run_file(path, repair=repair)
+        return open_killed_run_file(path, frame_datasets=frame_datasets, repair=repair)
     deadline = time.monotonic() + LIVE_WRITER_WAIT_S  # a live writer is soon in SWMR mode
     while sb.open_for_writing and not sb.swmr_writing and time.monotonic() < deadline:
         time.sleep(0.02)
@@ -568,93 +565,3 @@ def open_run_file(path, *, repair=True):
             f"{path} is being opened by its writer (not yet for SWMR reading); try again"
         )
     return _h5_open(path, swmr=sb.swmr_writing)
-
-
-def _dataset(f, name):
-    obj = f.get(name)
-    return obj if isinstance(obj, h5py.Dataset) else None
-
-
-def check_layout(f, path, *, need_frames=True):
-    """Check that an open file has the particle run layout of :data:`FORMAT_VERSION`.
-
-    Parameters
-    ----------
-    f : h5py.File
-    path : Path
-        For the messages.
-    need_frames : bool, optional
-        Refuse a file with no committed frame.
-
-    Returns
-    -------
-    int
-        Committed frames: entries of ``/time`` that every body series also holds.
-
-    Raises
-    ------
-    ParticleFileError
-        No or another ``format_version``, missing datasets, inconsistent shapes, unreadable
-        static data, or no frame.
-    """
-    foreign = f"{path} is not a gravelfoam particle run file"
-    try:
-        version = f.attrs.get("format_version")
-        if isinstance(version, np.generic):
-            version = version.item()
-        if version is None:
-            raise ParticleFileError(f"{foreign}: it has no format_version attribute")
-        if isinstance(version, bool) or not isinstance(version, int):
-            raise ParticleFileError(f"{foreign}: format_version is {version!r}, not an integer")
-        if version != FORMAT_VERSION:
-            raise ParticleFileError(
-                f"{path} has format_version {version}; this gravelfoam reads format_version "
-                f"{FORMAT_VERSION} only"
-            )
-        names = ["time", "bodies/diameter", "bodies/mass", "bodies/shape", "shapes/names"]
-        names += [f"bodies/{s}" for s in SERIES_WIDTH]
-        missing = [f"/{n}" for n in names if _dataset(f, n) is None]
-        if missing:
-            raise ParticleFileError(f"{foreign}: no dataset {', '.join(missing)}")
-        n_bodies = f["bodies/diameter"].shape[0] if f["bodies/diameter"].ndim == 1 else -1
-        bad = [f"/{n}" for n in ("time", "shapes/names") if f[n].ndim != 1]
-        bad += [f"/bodies/{n}" for n in ("mass", "shape") if f[f"bodies/{n}"].shape != (n_bodies,)]
-        bad += [
-            f"/bodies/{s}"
-            for s, k in SERIES_WIDTH.items()
-            if f[f"bodies/{s}"].ndim != 3 or f[f"bodies/{s}"].shape[1:] != (n_bodies, k)
-        ]
-        removed = _dataset(f, "bodies/removed_at")
-        if removed is not None and removed.shape != (n_bodies,):
-            bad.append("/bodies/removed_at")
-        if n_bodies < 1 or bad:
-            raise ParticleFileError(
-                f"{foreign}: shapes of {', '.join(bad) or '/bodies/diameter'} do not fit "
-                f"{n_bodies} bodies"
-            )
-        shapes = [x.decode() if isinstance(x, bytes) else str(x) for x in f["shapes/names"][()]]
-        for name in shapes:
-            off = _dataset(f, f"shapes/{name}/sphere_offsets")
-            rad = _dataset(f, f"shapes/{name}/sphere_radii")
-            if off is None or rad is None or off.ndim != 2 or off.shape[1] != 3:
-                raise ParticleFileError(f"{foreign}: shape {name!r} has no valid sphere table")
-            if rad.shape != (off.shape[0],) or not rad.shape[0]:
-                raise ParticleFileError(f"{foreign}: shape {name!r} has no valid sphere table")
-        index = f["bodies/shape"][()]
-        if not np.issubdtype(index.dtype, np.integer) or (
-            index.size and (index.min() < 0 or index.max() >= len(shapes))
-        ):
-            raise ParticleFileError(
-                f"{foreign}: /bodies/shape does not index the {len(shapes)} shapes"
-            )
-        n = min([f["time"].shape[0]] + [f[f"bodies/{s}"].shape[0] for s in SERIES_WIDTH])
-    except ParticleFileError:
-        raise
-    except (OSError, RuntimeError, KeyError, TypeError, ValueError) as exc:
-        raise ParticleFileError(f"{path} cannot be read: {exc}") from None
-    if need_frames and n == 0:
-        raise ParticleFileError(
-            f"{path} holds no frames (no output time was written: the run stopped before its "
-            "first frame, or is just starting)"
-        )
-    return n

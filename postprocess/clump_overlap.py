@@ -19,7 +19,7 @@ by the diameters each frame (:func:`world_overlap_points`).
 
 import numpy as np
 
-from dem.quaternion import rotate_vectors
+from postprocess.runfile import rotate_vectors
 
 __all__ = ["overlap_template", "world_overlap_points"]
 

@@ -14,15 +14,12 @@ import h5py
 import numpy as np
 import pytest
 
-from dem.output import (
+from dem.output import PvdCollection, export_paraview, member_spheres, write_vtp
+from dem.particle_file import (
     FORMAT_VERSION,
     ParticleFileBusyError,
     ParticleFileWriter,
-    PvdCollection,
-    export_paraview,
-    member_spheres,
     read_particle_file,
-    write_vtp,
 )
 
 REPO = Path(__file__).resolve().parents[2]
@@ -178,7 +175,7 @@ _CHILD = textwrap.dedent(
     """
     import os, signal, sys
     import numpy as np
-    from dem.output import ParticleFileWriter
+    from dem.particle_file import ParticleFileWriter
 
     path, n, mode = sys.argv[1], int(sys.argv[2]), sys.argv[3]
     shapes = {"rod": (np.array([[0.3, 0, 0], [-0.3, 0, 0]]), np.array([0.35, 0.35]))}

@@ -27,7 +27,7 @@ import pytest
 
 from coupling.runs.cli import main
 from dem.h5check import lookup3, read_superblock
-from dem.output import ParticleFileWriter, read_particle_file
+from dem.particle_file import ParticleFileWriter, read_particle_file
 from postprocess.runfile import RunFile
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -110,7 +110,7 @@ def test_post_refuses_a_truncated_file_at_once(tmp_path):
 _READ_BOTH = textwrap.dedent(
     """
     import sys
-    from dem.output import read_particle_file
+    from dem.particle_file import read_particle_file
     from postprocess.runfile import RunFile
     for path in sys.argv[1:]:
         for reader in (read_particle_file, RunFile):
@@ -196,7 +196,7 @@ _WRITER = textwrap.dedent(
     """
     import sys
     import numpy as np
-    from dem.output import ParticleFileWriter
+    from dem.particle_file import ParticleFileWriter
 
     path, n = sys.argv[1], int(sys.argv[2])
     base = np.arange(3 * n, dtype=np.float64).reshape(n, 3)

@@ -22,7 +22,7 @@ from coupling.runs.checkpoint import load_checkpoint
 from coupling.runs.dem_driver import DemRun, DomainLeft, RunInterrupted
 from coupling.scene.schema import load_scene
 from coupling.scene.toml_write import dumps_toml
-from dem.output import read_particle_file
+from dem.particle_file import read_particle_file
 
 
 def _bodies():
