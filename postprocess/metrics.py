@@ -11,8 +11,8 @@ The initial concentration is the mean of the column profile over the bins more t
 largest diameter away from the base and from the lower of the block's top and the column's free
 surface (wall and surface layers left out). The time-mean dz/dx of each tracked group is taken
 over the frames from the gate removal to the time to rest (to the end of the run when it does
-not come to rest), and refused (NaN) for a group of fewer than
-:data:`postprocess.sorting.MIN_GROUP` grains.
+not come to rest), with its standard error over the grains, and refused (NaN; kept as
+``*_unchecked``) for a group of fewer than :data:`postprocess.sorting.MIN_GROUP` grains.
 
 Calibrated estimators (issue 12; tests/postprocess/test_calibration.py): surface d_m from the
 surface layer (``surface_dm_mm``; the grains seen from above are kept as ``surface_dm_seen_mm``,
@@ -202,20 +202,21 @@ def _analyse(folder, run, gap):
 
     small, large, window = tracking_groups(geo, run.diameter, f0.position)
     frames = slice(i0, i1 + 1)
-    ratio = {}
-    for name, grp in (("small", small), ("large", large)):
-        pos = run.series("position", grp.bodies, frames)
-        ratio[name] = travel_ratio(grp, f0.position, pos)
     t_series = run.time[frames]
     t_stop = geo.gate_time + (t_rest if np.isfinite(t_rest) else np.inf)
     during = (t_series > geo.gate_time) & (t_series <= t_stop)
+    ratio, travel = {}, {}
+    for name, grp in (("small", small), ("large", large)):
+        pos = run.series("position", grp.bodies, frames)
+        ratio[name] = travel_ratio(grp, f0.position, pos)
+        travel[name] = grp.travel(f0.position, pos, during)
 
-    def tmean(a):
-        a = a[during]
-        return float(np.nanmean(a)) if np.any(np.isfinite(a)) else float("nan")
+    def checked(value, group):
+        return value if group.bodies.size >= MIN_GROUP else float("nan")
 
-    def checked(mean, group):
-        return mean if group.bodies.size >= MIN_GROUP else float("nan")
+    conclusive = min(small.bodies.size, large.bodies.size) >= MIN_GROUP
+    dzdx_diff = travel["large"].mean - travel["small"].mean
+    dzdx_diff_se = float(np.hypot(travel["large"].mean_se, travel["small"].mean_se))
 
     mm = 1000.0
     metrics = {
@@ -292,21 +293,33 @@ def _analyse(folder, run, gap):
         "section_x": sec_x,
         "section_mean_concentration": {k: v[0] for k, v in section_mean.items()},
         "section_surface_z": {k: v[1] for k, v in section_mean.items()},
-        "tracking_window": {k: list(v) for k, v in window.items()},
+        "tracking_window": {k: list(window[k]) for k in "xyz"},
+        "tracking_window_growth": window["growth"],
+        "tracking_window_block_fraction": window["block_fraction"],
         "dzdx_small_d_mm": small.diameter * mm,
         "dzdx_large_d_mm": large.diameter * mm,
         "dzdx_small_count": int(small.bodies.size),
         "dzdx_large_count": int(large.bodies.size),
         "dzdx_min_group": MIN_GROUP,
-        "dzdx_small_mean": checked(tmean(ratio["small"]), small),
-        "dzdx_large_mean": checked(tmean(ratio["large"]), large),
-        "dzdx_small_mean_unchecked": tmean(ratio["small"]),
-        "dzdx_large_mean_unchecked": tmean(ratio["large"]),
+        "dzdx_small_mean": checked(travel["small"].mean, small),
+        "dzdx_large_mean": checked(travel["large"].mean, large),
+        "dzdx_small_mean_se": checked(travel["small"].mean_se, small),
+        "dzdx_large_mean_se": checked(travel["large"].mean_se, large),
+        "dzdx_small_mean_unchecked": travel["small"].mean,
+        "dzdx_large_mean_unchecked": travel["large"].mean,
+        "dzdx_small_mean_se_unchecked": travel["small"].mean_se,
+        "dzdx_large_mean_se_unchecked": travel["large"].mean_se,
+        "dzdx_large_minus_small": dzdx_diff if conclusive else float("nan"),
+        "dzdx_large_minus_small_se": dzdx_diff_se if conclusive else float("nan"),
+        "dzdx_large_minus_small_unchecked": dzdx_diff,
+        "dzdx_large_minus_small_se_unchecked": dzdx_diff_se,
     }
     series = {
         "time": t_series,
         "dzdx_small": ratio["small"],
         "dzdx_large": ratio["large"],
+        "dzdx_small_se": travel["small"].se,
+        "dzdx_large_se": travel["large"].se,
         "tip_time": run.time[tip_frames],
         "tip_x": tip,
         "ke_time": run.time,

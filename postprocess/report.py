@@ -8,6 +8,18 @@ the run's kind, ``setup`` for the packing). The paper's block is 2 m; for a scal
 paper's lengths are also shown multiplied by the block's x scale (the paper's own 1 m block
 halves the runout: 2.5 m against 5.0 m, 2.1 m against 4.3 m). The reference file is optional:
 without it the paper column stays empty.
+
+Scale-aware comparisons. A paper value is matched to the run's block: the reference key with
+``_movable_bed`` for a run on a movable bed, with ``_1m_block`` for a 1 m long, 1 m high block,
+else the 2 m block's; a matched value is labelled with its source, a 2 m value set beside any
+other block (or a fixed-bed value beside a movable bed) is flagged "not comparable" (the
+runout, which the paper shows to scale with the block, is shown scaled instead). The paper has
+1 m values only for the runout, so time to rest and surface d_m of a 1 m block are flagged.
+
+dz/dx. Each tracked group's time mean is given with its standard error and its count ``n``; a
+group of fewer than :data:`postprocess.sorting.MIN_GROUP` grains is shown "not conclusive", and
+the comparison "large > small" is then flagged, not stated. With both groups large enough the
+difference large - small is called a finding only when it exceeds twice its standard error.
 """
 
 import json
@@ -117,45 +129,113 @@ def _flagged(value, flags):
     return f"{value} ({'; '.join(flags)})" if flags else value
 
 
+def _one_metre_block(m):
+    """True when the run's block is 1 m long and 1 m high (the paper's second block)."""
+    blk = m["block"]
+    return abs(blk["x1"] - blk["x0"] - 1.0) < 0.05 and abs(blk["height"] - 1.0) < 0.05
+
+
+def _matched_paper(ref, kind, key, m):
+    """The paper's value of ``key`` matched to the run's block and bed.
+
+    Returns
+    -------
+    value : float or None
+    source : str or None
+        "paper's movable bed" or "paper's 1 m block" when a variant matched, else None (the
+        paper's 2 m block on a fixed bed).
+    """
+    if m.get("bed_height", 0.0) > 0.0:
+        v = _paper(ref, kind, f"{key}_movable_bed")
+        if v is not None:
+            return v, "paper's movable bed"
+    if _one_metre_block(m):
+        v = _paper(ref, kind, f"{key}_1m_block")
+        if v is not None:
+            return v, "paper's 1 m block"
+    return _paper(ref, kind, key), None
+
+
+def _comparable(ref, kind, key, m, notes=()):
+    """Paper cell of a value that the paper gives per block (time to rest, surface d_m).
+
+    A value matched to the run's block is labelled with its source; the 2 m block's value set
+    beside another block, or a fixed bed's beside a movable bed, is flagged; ``notes`` follow.
+    """
+    value, source = _matched_paper(ref, kind, key, m)
+    if value is None:
+        return "-"
+    length = m["block"]["x1"] - m["block"]["x0"]
+    flags = [source]
+    if source != "paper's 1 m block" and not _paper_block(m):
+        flags.append(f"paper's 2 m block, no value for a {_fmt(length)} m block: not comparable")
+    if m.get("bed_height", 0.0) > 0.0 and source != "paper's movable bed":
+        flags.append("paper's fixed bed: not comparable")
+    return _flagged(_fmt(value), [*flags, *notes])
+
+
+def _group_n(m, group):
+    return int(m.get(f"dzdx_{group}_count") or 0)
+
+
+def _dzdx_value(m, group):
+    """This run's cell of a dz/dx group: time mean +- SE (n), 'not conclusive' below MIN_GROUP."""
+    n, n_min = _group_n(m, group), m.get("dzdx_min_group", 20)
+    mean = m.get(f"dzdx_{group}_mean_unchecked", m.get(f"dzdx_{group}_mean"))
+    se = m.get(f"dzdx_{group}_mean_se_unchecked")
+    text = _fmt(mean)
+    if se is not None and math.isfinite(se):
+        text += f" +- {_fmt(se, 2)}"
+    if n >= n_min:
+        return f"{text} (n = {n})"
+    return f"{text} (n = {n}, fewer than {n_min}: not conclusive)"
+
+
+def _dzdx_difference(m):
+    """This run's cell of dz/dx large - small and what it shows."""
+    n_min = m.get("dzdx_min_group", 20)
+    diff = m.get("dzdx_large_minus_small_unchecked")
+    se = m.get("dzdx_large_minus_small_se_unchecked")
+    if diff is None or not math.isfinite(diff):
+        return "-"
+    text = f"{_fmt(diff)} +- {_fmt(se, 2)}" if se is not None and math.isfinite(se) else _fmt(diff)
+    n = {g: _group_n(m, g) for g in ("small", "large")}
+    if min(n.values()) < n_min:
+        return (
+            f"{text} (n = {n['small']} / {n['large']}, a group has fewer than {n_min} grains: "
+            "'large > small' not conclusive)"
+        )
+    if se is None or not math.isfinite(se):
+        return f"{text} (no spread: not resolved)"
+    if diff > 2.0 * se:
+        return f"{text}: large > small (more than 2 SE)"
+    if diff < -2.0 * se:
+        return f"{text}: large < small (more than 2 SE)"
+    return f"{text}: within 2 SE, not resolved"
+
+
 def _rows(m, ref):
     """(label, value text, key, paper text) of the report table.
 
     Every paper value that is not a like-for-like comparison says so in its cell: values the
     paper gives only for its 2 m block (time to rest, surface d_m) when this block is not the
     paper's, fixed-bed values on a movable bed, a runout from a deposit that is not at rest, a
-    size-biased surface count, and dz/dx groups too small to compare.
+    size-biased surface count, dz/dx groups too small to conclude from, and the qualitative
+    "large > small" of the paper's 2 m block set beside another block.
     """
     kind = m["kind"]
     setup = ref.get("setup", {})
     sx = m["block"]["scale_xyz"][0]
     c_paper = setup.get("initial_volume_concentration")
-    blk = m["block"]
-    one_metre_block = abs(blk["x1"] - blk["x0"] - 1.0) < 0.05 and abs(blk["height"] - 1.0) < 0.05
-    movable_bed = m.get("bed_height", 0.0) > 0.0
-    paper_block = _paper_block(m)
     at_rest = _at_rest(m)
-    scale_flag = (
-        None
-        if paper_block
-        else f"paper's 2 m block, no value for a {_fmt(blk['x1'] - blk['x0'])} m block: "
-        "not comparable"
-    )
-    bed_flag = "paper's fixed bed" if movable_bed else None
-    if movable_bed and _paper(ref, kind, "runout_tip_movable_bed") is not None:
-        # the paper's movable-bed variant (0.2 m bed under its 2 m block)
-        runout = _paper(ref, kind, "runout_tip_movable_bed")
-        runout_text = f"{_fmt(runout)} (paper's movable bed)"
-        if abs(sx - 1.0) > 1e-6:
-            runout_text += f" (x {sx:.3g} = {_fmt(runout * sx)})"
-    elif one_metre_block and _paper(ref, kind, "runout_tip_1m_block") is not None:
-        # the paper ran a 1 m x 1 m block too: compare with that, not a scaled 2 m block
-        runout = _paper(ref, kind, "runout_tip_1m_block")
-        runout_text = f"{_fmt(runout)} (paper's 1 m block)"
-    else:
-        runout = _paper(ref, kind, "runout_tip")
-        runout_text = _fmt(runout)
-        if runout is not None and abs(sx - 1.0) > 1e-6:
-            runout_text += f" (x {sx:.3g} = {_fmt(runout * sx)})"
+    # the runout scales with the block (the paper's 1 m block halves it): a 2 m value (or the
+    # movable bed's, under a 2 m block) is shown scaled with the block length
+    runout, runout_source = _matched_paper(ref, kind, "runout_tip", m)
+    runout_text = _fmt(runout)
+    if runout_source:
+        runout_text += f" ({runout_source})"
+    if runout is not None and runout_source != "paper's 1 m block" and abs(sx - 1.0) > 1e-6:
+        runout_text += f" (x {sx:.3g} = {_fmt(runout * sx)})"
     tan_text = f"{_fmt(m['tan_repose'])} +- {_fmt(m['tan_repose_se'], 2)} (fit)"
     lo, hi = m.get("tan_repose_window_min"), m.get("tan_repose_window_max")
     if lo is not None and hi is not None and math.isfinite(lo) and math.isfinite(hi):
@@ -169,24 +249,15 @@ def _rows(m, ref):
             "rest threshold)"
         )
         runout_value = f"{_fmt(m['runout_tip'])} (lower bound: not at rest)"
-    dm_paper = _paper(ref, kind, "surface_dm_mm")
+    dm_paper = _matched_paper(ref, kind, "surface_dm_mm", m)[0]
     seen_bias = "grains seen from above read an unsorted surface 6-10 mm coarse"
-    paper_dm = (
-        _flagged(_fmt(dm_paper), [scale_flag, "the paper's estimator is not stated"])
-        if dm_paper is not None
-        else "-"
-    )
-    n_min = m.get("dzdx_min_group", 20)
-    counts = {g: m.get(f"dzdx_{g}_count", 0) for g in ("small", "large")}
-
-    def dzdx(group):
-        if counts[group] >= n_min:
-            return f"{_fmt(m[f'dzdx_{group}_mean'])} (n = {counts[group]})"
-        return f"not compared: n = {counts[group]} < {n_min} grains"
-
-    dzdx_paper = "> small" if ref else "-"
-    if ref and min(counts.values()) < n_min:
-        dzdx_paper = f"> small (not testable here: a group has fewer than {n_min} grains)"
+    paper_dm = _comparable(ref, kind, "surface_dm_mm", m, ["the paper's estimator is not stated"])
+    dzdx_paper = "-"
+    if ref:
+        dzdx_paper = _flagged(
+            "> 0: large > small", [None if _paper_block(m) else "paper's 2 m block"]
+        )
+    d_mm = {g: m.get(f"dzdx_{g}_d_mm") for g in ("small", "large")}
     return [
         (
             "initial volume concentration",
@@ -206,9 +277,7 @@ def _rows(m, ref):
             "time to rest after the gate (s)",
             rest_text,
             "time_to_rest",
-            _flagged(_fmt(_paper(ref, kind, "time_to_rest")), [scale_flag, bed_flag])
-            if _paper(ref, kind, "time_to_rest") is not None
-            else "-",
+            _comparable(ref, kind, "time_to_rest", m),
         ),
         (
             "d_m packed material (mm)",
@@ -250,8 +319,24 @@ def _rows(m, ref):
             "moving_layer_porosity_after",
             "> before" if ref else "-",
         ),
-        ("dz/dx small group, mean", dzdx("small"), "dzdx_small_mean", "-"),
-        ("dz/dx large group, mean", dzdx("large"), "dzdx_large_mean", dzdx_paper),
+        (
+            f"dz/dx small group ({_fmt(d_mm['small'])} mm), time mean",
+            _dzdx_value(m, "small"),
+            "dzdx_small_mean",
+            "-",
+        ),
+        (
+            f"dz/dx large group ({_fmt(d_mm['large'])} mm), time mean",
+            _dzdx_value(m, "large"),
+            "dzdx_large_mean",
+            "-",
+        ),
+        (
+            "dz/dx large - small",
+            _dzdx_difference(m),
+            "dzdx_large_minus_small",
+            dzdx_paper,
+        ),
     ]
 
 
@@ -282,9 +367,35 @@ def _definitions(m):
         "mm coarse; moving layer = the paper's 0.3 m (scaled) below the free surface (where the "
         "concentration falls to half the layer's own), the solid from its bottom to one d_max "
         "above the surface over its occupied volume (bins cut by walls or the gate count only "
-        "their inside); section means likewise stop at the free surface; a dz/dx group of "
-        "fewer than "
-        f"{m.get('dzdx_min_group', 20)} grains is not compared."
+        "their inside); section means likewise stop at the free surface; " + _dzdx_definition(m)
+    )
+
+
+def _dzdx_definition(m):
+    """The dz/dx part of the definitions: the group rule and this run's window."""
+    n_min = m.get("dzdx_min_group", 20)
+    win = m.get("tracking_window") or {}
+    text = (
+        "dz/dx groups = the grains of the smallest and the largest class that start (at the "
+        "gate removal) in the paper's window x = 0.8-1.2 m, z = 1.6-2.0 m (scaled with the "
+        "block; the block's top layer at its mid-length), taken across the whole channel "
+        "width and grown about its centre and top (x = 1.0 -+ 0.2 s m, z above 2.0 - 0.4 s m, "
+        f"s = 1, 1.25, ..., 5, the whole block) until both groups hold {n_min} grains or more"
+    )
+    s = m.get("tracking_window_growth")
+    if s is not None and win.get("x") and win.get("z"):
+        frac = m.get("tracking_window_block_fraction")
+        text += (
+            f"; here s = {_fmt(s)}: x = {_fmt(win['x'][0])}-{_fmt(win['x'][1])} m, "
+            f"z above {_fmt(win['z'][0])} m ({_fmt(100 * frac, 2)} % of the block's length "
+            f"x height), n = {_group_n(m, 'small')} / {_group_n(m, 'large')}"
+        )
+    return (
+        text + "; dz/dx = mean(dz) / mean(dx) of a group, averaged over the frames from the "
+        "gate removal to rest, +- its standard error over the grains (delta method of a ratio "
+        "estimator; the frames follow the same grains and are not counted as independent); "
+        f"a group of fewer than {n_min} grains is not conclusive and 'large > small' is then "
+        "not stated; a difference within 2 standard errors is not resolved."
     )
 
 

@@ -38,16 +38,37 @@ mean ``d_g = exp(sum p_i ln D_i)`` beside it, and compare surface against initia
 the same run (their ratio is what the paper's 81/70 and 75/70 express). Surface grains enter
 with their volumes (a sieve analysis of the surface layer).
 
-Tracked groups (Figure 8). The bodies of the smallest and of the largest class (the paper's
-D = 40 mm and D = 120 mm) whose centres lie, at the gate removal, in the paper's window
-x = 0.8-1.2 m, y = -0.3-0.3 m, z = 1.6-2.0 m (scaled with the block: x from its back face,
-y from the centre line, z from the floor). For each output time the ratio of the group's mean
-vertical to mean horizontal travel, ``mean(dz) / mean(dx)``, is reported (negative while the
-grains go down; large grains moving "parallel to the bed" have the larger, closer-to-zero
-value). It is NaN while the mean horizontal travel is below 1 % of the class diameter. A group
-of fewer than ``MIN_GROUP`` = 20 grains is too small to compare (in the quick 1 m scenes the
-scaled window holds about one 120 mm grain): its time mean is refused (NaN) and the report says
-so; the per-frame series is still written, with its count.
+Tracked groups (Figure 8). The paper follows the grains of D = 40 mm and D = 120 mm (the
+smallest and the largest class) that start, at the gate removal, in x = 0.8-1.2 m,
+y = -0.3-0.3 m, z = 1.6-2.0 m: a window a fifth of the block long, hanging from its top at its
+mid-length. Scaled to a smaller block it holds almost no large grain (a 1 m x 0.3 m x 1 m block
+holds about 32 grains of 120 mm in all, the scaled window about one), so the window is widened
+by one rule, the same for both groups and both runs of a pair:
+
+* across: the whole width of the channel (a periodic slice has no side wall to keep out; in a
+  walled channel the wall-side grains are tracked too);
+* along x and down: grown by a factor ``s`` about the paper's window, which keeps its centre
+  (x = 1.0 m) and its top (the block's top, left open above): x = 1.0 -+ 0.2 s m,
+  z > 2.0 - 0.4 s m (paper metres, scaled with the block: x from the back face, z from the
+  base), clipped to the block; ``s`` = 1, 1.25, ..., 5 (:data:`TRACK_GROWTH`), 5 being the
+  whole block. The window is the first whose two groups both hold :data:`MIN_GROUP` = 20
+  grains or more; it covers ``min(0.2 s, 1)^2`` of the block's length x height.
+
+A run whose block holds fewer than 20 grains of a class ends with the whole block and that
+class's every grain; the group is then too small to conclude from (the report says so and
+flags any "large > small"). The bodies of a movable bed are never tracked. For each output time
+the group's ratio of mean vertical to mean horizontal travel, ``mean(dz) / mean(dx)``, is
+reported (negative while the grains go down; large grains moving "parallel to the bed" have the
+larger, closer-to-zero value); it is NaN while the mean horizontal travel is below 1 % of the
+class diameter. A ratio of means weights each grain by its travel: a grain that does not move
+adds nothing to either mean, so widening the window into the block's still part does not bias
+the ratio, it averages over more of the grains that move.
+
+Spread. The standard error of the ratio at one frame is the ratio estimator's (delta method):
+``SE^2 = n / (n - 1) sum_i psi_i^2`` with ``psi_i = (dz_i - R dx_i) / sum_j dx_j``, the
+grains taken as the sample. The time mean over the frames from the gate removal to rest
+averages each grain's ``psi_i`` over those frames before squaring: the frames follow the same
+grains and are not independent samples, so the spread does not shrink with the frame count.
 """
 
 from dataclasses import dataclass
@@ -62,12 +83,18 @@ __all__ = [
     "ray_tops",
     "surface_layer",
     "sorting_window",
+    "TRACK_GROWTH",
     "TrackedGroup",
+    "TravelStatistics",
+    "tracking_window",
     "tracking_groups",
     "travel_ratio",
 ]
 
 MIN_GROUP = 20  # fewest grains of a tracked group whose mean dz/dx is reported
+
+TRACK_GROWTH = tuple(1.0 + 0.25 * k for k in range(17))
+"""Growth factors ``s`` of the tracking window, tried in order (1: the paper's; 5: the block)."""
 
 
 def class_volume_fractions(diameter, classes):
@@ -267,6 +294,32 @@ def ray_tops(spheres, x_range, y_range, spacing):
 
 
 @dataclass(frozen=True)
+class TravelStatistics:
+    """dz/dx of a tracked group at each frame and its time mean, with standard errors.
+
+    Attributes
+    ----------
+    ratio : ndarray, shape (T,)
+        ``mean(dz) / mean(dx)`` at each frame (NaN for an empty group or while
+        ``|mean(dx)| < 0.01 D``).
+    se : ndarray, shape (T,)
+        Its standard error over the grains (module docstring; NaN below two grains).
+    mean : float
+        Mean of ``ratio`` over the frames selected for it that have one (NaN: none).
+    mean_se : float
+        Standard error of ``mean``, frames not taken as independent (module docstring).
+    n : int
+        Grains in the group.
+    """
+
+    ratio: np.ndarray
+    se: np.ndarray
+    mean: float
+    mean_se: float
+    n: int
+
+
+@dataclass(frozen=True)
 class TrackedGroup:
     """Bodies of one size class tracked from the gate removal.
 
@@ -281,9 +334,76 @@ class TrackedGroup:
     diameter: float
     bodies: np.ndarray
 
+    def travel(self, start_position, positions, during=None):
+        """dz/dx of the group at each frame, its time mean and their standard errors.
 
-def tracking_groups(geometry, diameter, start_position):
-    """The smallest- and largest-class bodies starting in the paper's tracking window.
+        Parameters
+        ----------
+        start_position : ndarray, shape (N, 3)
+            Positions of all bodies at the gate removal, m.
+        positions : ndarray, shape (T, n, 3)
+            Positions of the group's bodies (in ``bodies`` order), m.
+        during : ndarray of bool, shape (T,), optional
+            Frames of the time mean (default: all).
+
+        Returns
+        -------
+        TravelStatistics
+        """
+        positions = np.asarray(positions, dtype=np.float64)
+        t, n = positions.shape[0], self.bodies.size
+        nan = np.full(t, np.nan)
+        if n == 0:
+            return TravelStatistics(nan, nan.copy(), float("nan"), float("nan"), 0)
+        d = positions - np.asarray(start_position, dtype=np.float64)[None, self.bodies, :]
+        dx, dz = d[..., 0], d[..., 2]  # (T, n), m
+        sx, sz = dx.sum(axis=1), dz.sum(axis=1)
+        ok = np.abs(sx) >= 0.01 * self.diameter * n
+        den = np.where(ok, sx, 1.0)
+        ratio = np.where(ok, sz / den, np.nan)
+        # each grain's share of the ratio's deviation (they sum to zero at each frame)
+        psi = (dz - np.where(ok, ratio, 0.0)[:, None] * dx) / den[:, None]
+        c = n / (n - 1) if n > 1 else np.nan
+        se = np.where(ok, np.sqrt(c * np.sum(psi**2, axis=1)), np.nan)
+        use = ok if during is None else ok & np.asarray(during, dtype=bool)
+        if not use.any():
+            return TravelStatistics(ratio, se, float("nan"), float("nan"), n)
+        mean = float(np.mean(ratio[use]))
+        mean_se = float(np.sqrt(c * np.sum(psi[use].mean(axis=0) ** 2)))
+        return TravelStatistics(ratio, se, mean, mean_se, n)
+
+
+def tracking_window(geometry, growth=1.0):
+    """The paper's tracking window grown by ``growth`` (module docstring), m.
+
+    Parameters
+    ----------
+    geometry : ChannelGeometry
+    growth : float
+        ``s``: 1 gives the paper's x and z ranges, 5 the whole block.
+
+    Returns
+    -------
+    dict
+        ``x``, ``y``, ``z`` ranges (lo, hi), m; ``z`` is open above (hi = inf); ``y`` is the
+        channel's whole width.
+    """
+    g = geometry
+    half = min(0.2 * float(growth), 1.0)  # paper m
+    depth = min(0.4 * float(growth), 2.0)  # paper m
+    return {
+        "x": (float(g.paper_x(1.0 - half)), float(g.paper_x(1.0 + half))),
+        "y": (float(g.domain_lower[1]), float(g.domain_upper[1])),
+        "z": (float(g.paper_z(2.0 - depth)), float("inf")),
+    }
+
+
+def tracking_groups(geometry, diameter, start_position, min_group=MIN_GROUP):
+    """The smallest- and largest-class bodies starting in the tracking window.
+
+    The window is the paper's, across the whole width, grown by the first factor of
+    :data:`TRACK_GROWTH` whose two groups both hold ``min_group`` grains or more (the whole
+    block when none does); module docstring.
 
     Parameters
     ----------
@@ -292,28 +412,34 @@ def tracking_groups(geometry, diameter, start_position):
         m.
     start_position : ndarray, shape (N, 3)
         Positions at the gate removal, m.
+    min_group : int
+        Fewest grains wanted in each group.
 
     Returns
     -------
     small, large : TrackedGroup
     window : dict
-        The window's x, y, z ranges, m.
+        The window's ``x``, ``y``, ``z`` ranges (m; z open above), its ``growth`` factor and
+        the ``block_fraction`` of the block's length x height it covers.
     """
     g = geometry
-    win = {
-        "x": tuple(float(v) for v in g.paper_x([0.8, 1.2])),
-        "y": tuple(float(v) for v in g.paper_y([-0.3, 0.3])),
-        "z": tuple(float(v) for v in g.paper_z([1.6, 2.0])),
-    }
-    p = start_position
-    inside = np.ones(p.shape[0], dtype=bool)
-    for axis, key in enumerate("xyz"):
-        inside &= (p[:, axis] >= win[key][0]) & (p[:, axis] <= win[key][1])
+    p = np.asarray(start_position, dtype=np.float64)
     k = g.class_of(diameter)
-    out = []
-    for ci in (0, g.classes.size - 1):
-        out.append(TrackedGroup(float(g.classes[ci]), np.flatnonzero(inside & (k == ci))))
-    return out[0], out[1], win
+    block = np.arange(p.shape[0]) >= g.n_bed_bodies
+    ends = (0, g.classes.size - 1)
+    for s in TRACK_GROWTH:
+        win = tracking_window(g, s)
+        inside = block.copy()
+        for axis, key in enumerate("xyz"):
+            inside &= (p[:, axis] >= win[key][0]) & (p[:, axis] <= win[key][1])
+        groups = [np.flatnonzero(inside & (k == ci)) for ci in ends]
+        if min(b.size for b in groups) >= min_group:
+            break
+    win["growth"] = float(s)
+    win["block_fraction"] = min(0.2 * s, 1.0) ** 2
+    small = TrackedGroup(float(g.classes[ends[0]]), groups[0])
+    large = TrackedGroup(float(g.classes[ends[1]]), groups[1])
+    return small, large, win
 
 
 def travel_ratio(group, start_position, positions):
@@ -332,10 +458,4 @@ def travel_ratio(group, start_position, positions):
     ndarray, shape (T,)
         NaN for an empty group or while mean(dx) < 0.01 D.
     """
-    t = positions.shape[0]
-    if group.bodies.size == 0:
-        return np.full(t, np.nan)
-    d = positions - start_position[None, group.bodies, :]
-    dx, dz = d[..., 0].mean(axis=1), d[..., 2].mean(axis=1)
-    ok = np.abs(dx) >= 0.01 * group.diameter
-    return np.where(ok, dz / np.where(ok, dx, 1.0), np.nan)
+    return group.travel(start_position, positions).ratio

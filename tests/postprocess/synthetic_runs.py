@@ -1,8 +1,8 @@
-"""Seeded synthetic particle run files for the post-processing tests (written with dem.output)."""
+"""Seeded synthetic particle run files for the post-processing tests (dem.particle_file)."""
 
 import numpy as np
 
-from dem.output import ParticleFileWriter
+from dem.particle_file import ParticleFileWriter
 
 SPHERE = {"sphere": (np.zeros((1, 3)), np.array([0.5]))}
 
@@ -415,4 +415,43 @@ def bed_run(path, centres, diameter, domain_upper, block_upper, fill_height, fra
         [0, 0, 0], domain_upper, [0, 0, 0], block_upper, fill_height, QUICK_CLASSES, gate_time=0.0
     )
     frames = [(t, centres, np.zeros((n, 3)), identity(n)) for t in frame_times]
+    return write_run(path, diameter, frames, scene=scene)
+
+
+def displaced_block_run(
+    path, centres, diameter, displacement, domain_upper, block_upper, move_time=0.6
+):
+    """A run file of a block whose grains move linearly by known displacements, then rest.
+
+    Frames every 0.1 s from 0 to 1.0 s; the gate is removed at t = 0; each grain moves at
+    constant velocity ``displacement / move_time`` for 0 < t < ``move_time`` and rests
+    afterwards. Scene: domain ``[0, domain_upper]``, not periodic; packing region
+    ``[0, block_upper]`` filled to ``block_upper[2]``; classes :data:`QUICK_CLASSES`.
+
+    Parameters
+    ----------
+    centres : ndarray, shape (N, 3)
+        Positions at the gate removal, m.
+    diameter : ndarray, shape (N,)
+        m.
+    displacement : ndarray, shape (N, 3)
+        Total travel of each grain, m.
+    """
+    n = len(diameter)
+    scene = scene_toml(
+        [0, 0, 0],
+        domain_upper,
+        [0, 0, 0],
+        block_upper,
+        block_upper[2],
+        QUICK_CLASSES,
+        gate_time=0.0,
+        name="displaced_block",
+    )
+    frames = []
+    for k in range(11):
+        t = 0.1 * k
+        f = min(t / move_time, 1.0)
+        vel = displacement / move_time if 0.0 < t < move_time - 1e-9 else np.zeros((n, 3))
+        frames.append((t, centres + f * displacement, vel, identity(n)))
     return write_run(path, diameter, frames, scene=scene)

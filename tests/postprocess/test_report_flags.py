@@ -3,12 +3,11 @@
 Issue 12: no report line compares a biased or scale-mismatched number with the paper without
 saying so. The cases: the paper's time to rest and surface d_m exist only for its 2 m block; a
 deposit that is not at rest gives a lower bound of the runout; the grains seen from above are
-size-biased; a dz/dx group of fewer than 20 grains is not compared (the quick scenes' large
-group holds about one grain).
+size-biased; a dz/dx group of fewer than 20 grains is not conclusive and "large > small" is
+then flagged (tests/postprocess/test_dzdx_groups.py has the cases run through the analysis).
 """
 
 import copy
-import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -44,9 +43,9 @@ def collapse_metrics(syn, tmp_path_factory):
         a.close()
 
 
-def _table(m, tmp_path):
+def _table(m, tmp_path, reference=REFERENCE):
     analysis = SimpleNamespace(metrics=m, folder=tmp_path)
-    text = write_report(analysis, tmp_path, reference=REFERENCE).read_text()
+    text = write_report(analysis, tmp_path, reference=reference).read_text()
     rows = {}
     for line in text.splitlines():
         cells = [c.strip() for c in line.strip("|").split("|")]
@@ -61,21 +60,21 @@ def _as_block(m, length, height):
     return m
 
 
-def test_small_dzdx_groups_are_refused(collapse_metrics, tmp_path):
-    m = collapse_metrics
+def test_dzdx_groups_of_fewer_than_twenty_are_not_conclusive(collapse_metrics, tmp_path):
+    m = copy.deepcopy(collapse_metrics)
     assert m["dzdx_min_group"] == MIN_GROUP == 20
-    assert m["dzdx_small_count"] < MIN_GROUP and m["dzdx_large_count"] < MIN_GROUP
-    assert m["dzdx_small_mean"] is None or math.isnan(m["dzdx_small_mean"])
-    assert np.isfinite(m["dzdx_small_mean_unchecked"])  # the value is kept, not reported
+    # the widened window gives the synthetic collapse's groups 20 grains or more
+    assert m["dzdx_small_count"] >= MIN_GROUP and m["dzdx_large_count"] >= MIN_GROUP
+    assert np.isfinite(m["dzdx_small_mean"]) and np.isfinite(m["dzdx_small_mean_se"])
     rows, _ = _table(copy.deepcopy(m), tmp_path)
-    large = rows["dz/dx large group, mean"]
-    assert "not compared" in large[1] and "not testable" in large[2]
-    # with groups of 20 grains or more the values are compared
-    big = copy.deepcopy(m)
-    big.update(dzdx_small_count=25, dzdx_large_count=30, dzdx_small_mean=-0.5)
-    big["dzdx_large_mean"] = -0.1
-    rows, _ = _table(big, tmp_path)
-    assert rows["dz/dx large group, mean"][1:] == ["-0.1 (n = 30)", "> small"]
+    assert "not conclusive" not in rows["dz/dx small group (46 mm), time mean"][1]
+    m["dzdx_small_count"] = 3
+    rows, _ = _table(m, tmp_path)
+    assert rows["dz/dx small group (46 mm), time mean"][1].endswith(
+        "(n = 3, fewer than 20: not conclusive)"
+    )
+    assert "'large > small' not conclusive" in rows["dz/dx large - small"][1]
+    assert "paper's 2 m block" in rows["dz/dx large - small"][2]
 
 
 def test_scale_mismatched_paper_values_are_flagged(collapse_metrics, tmp_path):
@@ -90,6 +89,29 @@ def test_scale_mismatched_paper_values_are_flagged(collapse_metrics, tmp_path):
     assert rows["time to rest after the gate (s)"][2] == "7"
     assert "not comparable" not in rows["d_m surface layer after (mm)"][2]
     assert "not stated" in rows["d_m surface layer after (mm)"][2]
+
+
+def test_paper_values_are_matched_to_the_block(collapse_metrics, tmp_path):
+    ref = copy.deepcopy(REFERENCE)
+    ref["results"]["spheres"].update(
+        time_to_rest_1m_block=3.5, surface_dm_mm_1m_block=78.0, runout_tip_movable_bed=4.8
+    )
+    rest, dm = "time to rest after the gate (s)", "d_m surface layer after (mm)"
+    # a 1 m block beside the paper's 1 m values, where it has them
+    rows, _ = _table(_as_block(copy.deepcopy(collapse_metrics), 1.0, 1.0), tmp_path, ref)
+    assert rows[rest][2] == "3.5 (paper's 1 m block)"
+    assert rows[dm][2] == "78 (paper's 1 m block; the paper's estimator is not stated)"
+    # a block the paper did not run: its 2 m values, flagged with the block's length
+    rows, _ = _table(_as_block(copy.deepcopy(collapse_metrics), 1.5, 1.5), tmp_path, ref)
+    assert rows[rest][2] == "7 (paper's 2 m block, no value for a 1.5 m block: not comparable)"
+    assert rows["runout tip from the back face (m)"][2] == "5 (x 0.75 = 3.75)"
+    # a movable bed under a 2 m block: the movable-bed runout; fixed-bed values flagged
+    m = _as_block(copy.deepcopy(collapse_metrics), 2.0, 2.0)
+    m["bed_height"] = 0.2
+    rows, _ = _table(m, tmp_path, ref)
+    assert rows["runout tip from the back face (m)"][2] == "4.8 (paper's movable bed)"
+    assert rows[rest][2] == "7 (paper's fixed bed: not comparable)"
+    assert "paper's fixed bed: not comparable" in rows[dm][2]
 
 
 def test_deposit_not_at_rest_gives_a_lower_bound(collapse_metrics, tmp_path):

@@ -77,25 +77,43 @@ def test_tracking_groups_and_travel_ratio():
     g = _paper_geometry()
     start = np.array(
         [
-            [1.0, 0.5, 1.8],  # small, in the window
+            [1.0, 0.5, 1.8],  # small, in the paper's window
             [0.9, 0.3, 1.7],  # small, in
             [1.1, 0.6, 1.9],  # large, in
             [1.5, 0.5, 1.8],  # small, outside (x)
             [1.0, 0.5, 1.0],  # large, outside (z)
             [1.0, 0.5, 1.8],  # 70 mm, not tracked
+            [1.0, 0.05, 1.8],  # small, outside the paper's |y| < 0.3 m, inside the width
         ]
     )
-    diam = np.array([0.04, 0.04, 0.12, 0.04, 0.12, 0.07])
+    diam = np.array([0.04, 0.04, 0.12, 0.04, 0.12, 0.07, 0.04])
+    # groups of one grain are enough: the paper's window, across the whole width
+    small, large, win = tracking_groups(g, diam, start, min_group=1)
+    assert win["growth"] == 1.0 and win["block_fraction"] == pytest.approx(0.04)
+    assert win["x"] == pytest.approx((0.8, 1.2)) and win["y"] == pytest.approx((0.0, 1.0))
+    assert win["z"][0] == pytest.approx(1.6) and win["z"][1] == np.inf
+    assert list(small.bodies) == [0, 1, 6] and list(large.bodies) == [2]
+    # two large grains wanted: the window grows until it reaches the one at z = 1.0 m
+    # (z above 2.0 - 0.4 s <= 1.0: s = 2.5, x = 0.5-1.5 m, which also takes the one at x = 1.5)
+    small, large, win = tracking_groups(g, diam, start, min_group=2)
+    assert win["growth"] == 2.5 and win["x"] == pytest.approx((0.5, 1.5))
+    assert list(small.bodies) == [0, 1, 3, 6] and list(large.bodies) == [2, 4]
+    # MIN_GROUP = 20 is out of reach: the whole block, every grain of the two classes
     small, large, win = tracking_groups(g, diam, start)
-    assert win["x"] == pytest.approx((0.8, 1.2)) and win["y"] == pytest.approx((0.2, 0.8))
-    assert list(small.bodies) == [0, 1] and list(large.bodies) == [2]
+    assert win["growth"] == 5.0 and win["block_fraction"] == 1.0
+    assert win["x"] == pytest.approx((0.0, 2.0)) and win["z"][0] == pytest.approx(0.0)
+    assert list(small.bodies) == [0, 1, 3, 6] and list(large.bodies) == [2, 4]
+    small, large, _ = tracking_groups(g, diam, start, min_group=1)
     t = np.linspace(0, 4, 9)
-    move = np.zeros((9, 6, 3))
+    move = np.zeros((9, 7, 3))
     move[..., 0] = t[:, None]  # dx = t for everyone
-    move[:, :2, 2] = -0.5 * t[:, None]  # small grains drop 0.5 per unit dx
+    move[:, [0, 1, 6], 2] = -0.5 * t[:, None]  # small grains drop 0.5 per unit dx
     move[:, 2, 2] = -0.1 * t  # large grain moves almost parallel to the bed
     pos = start[None] + move
     r_small = travel_ratio(small, start, pos[:, small.bodies])
     r_large = travel_ratio(large, start, pos[:, large.bodies])
     assert np.isnan(r_small[0]) and np.isnan(r_large[0])
     assert r_small[1:] == pytest.approx(-0.5) and r_large[1:] == pytest.approx(-0.1)
+    st = large.travel(start, pos[:, large.bodies])
+    assert st.n == 1 and np.all(np.isnan(st.se))  # no spread from one grain
+    assert st.mean == pytest.approx(-0.1)
