@@ -2,12 +2,14 @@
 
 :func:`main` takes the arguments after ``post``. Each run folder must hold ``particles.h5``;
 its metrics (``metrics.json``), figures (PNG) and ``report.md`` go to ``DIR/results/``
-(created). With two folders (e.g. the spheres run and the gravel run) each report also shows
-the other run's numbers. ``--reference`` names the paper's reference TOML (default
-``postprocess/paper_results.toml`` (shipped with the package); a missing file
-leaves the paper column empty). Returns 0 on success, 2 on a usage error or a run file that
-cannot be read (missing, empty, not HDF5, truncated, foreign, no frame: one line
-``gravelfoam: error: ...`` naming the file and the problem, and nothing is written).
+(created); a run folder that holds a coupled run's fluid case (``fluid/case.foam``) also
+gets the fluid figure of :mod:`postprocess.fluid`. With two folders (e.g. the spheres run
+and the gravel run) each report also shows the other run's numbers. ``--reference`` names
+the paper's reference TOML (default ``postprocess/paper_results.toml`` (shipped with the
+package); a missing file leaves the paper column empty). Returns 0 on success, 2 on a usage
+error or a run file that cannot be read (missing, empty, not HDF5, truncated, foreign, no
+frame: one line ``gravelfoam: error: ...`` naming the file and the problem, and nothing is
+written).
 """
 
 import argparse
@@ -72,6 +74,25 @@ def _check_dir(d):
     return d
 
 
+def _fluid_figure(a, out):
+    """The fluid figure of a run with a fluid case (``postprocess.fluid``): its name in a
+    list, or ``[]`` for a run without fluid or a case that cannot be drawn (a warning)."""
+    from postprocess.fluid import FluidCaseError, find_fluid_case, write_fluid_figure
+
+    case = find_fluid_case(a.folder)
+    if case is None:
+        return []
+    print(f"post: drawing the fluid fields of {case}", flush=True)
+    try:
+        name, messages = write_fluid_figure(case, out, particles=a.run)
+    except (FluidCaseError, KeyError) as exc:
+        print(f"gravelfoam post: warning: {case}: fluid figure not drawn: {exc}", file=sys.stderr)
+        return []
+    for text in messages:
+        print(f"gravelfoam post: warning: {case}: VTK reader: {text}", file=sys.stderr)
+    return [name]
+
+
 def main(argv=None):
     """Run the post-processing.
 
@@ -131,6 +152,7 @@ def main(argv=None):
                 if len(analyses) == 2:
                     other = analyses[1] if a is analyses[0] else analyses[0]
                     names.append(comparison_figure(a, other, out / "compare_surface.png"))
+                names += _fluid_figure(a, out)
             figures.append(names)
         for k, a in enumerate(analyses):
             out = a.folder / RESULTS_DIR

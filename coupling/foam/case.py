@@ -11,8 +11,9 @@ Each case kind has a frozen dataclass whose constructor checks every parameter a
 allowed range and raises :class:`CaseParameterError` naming the parameter and the range:
 
 * :class:`SlopeCase`: the paper's channel (8 m x 1 m x 3 m, water 3 m, 0.01 m cells);
-  x along the channel, y across (centred on 0), z up; side walls, periodic (cyclic), slip or
-  empty (2-D) sides; an ``atmosphere`` patch on top when the free surface is on.
+  x along the channel, y across (centred on 0, or from a given lower corner ``origin``: a
+  coupled run's DEM domain), z up; side walls, periodic (cyclic), slip or empty (2-D) sides;
+  an ``atmosphere`` patch on top when the free surface is on.
 * :class:`ColumnCase`: a settling column / packed-bed box with a wall or inlet bottom, a wall,
   slip, outlet or atmosphere top, and an optional fixed porous block (:class:`SolidBlock`).
 * :class:`DamBreakCase`: the dam break of Martin & Moyce (1952), a water column a x n^2 a in
@@ -22,7 +23,10 @@ allowed range and raises :class:`CaseParameterError` naming the parameter and th
 ``caseParameters``, keep ``0.orig``, run ``blockMesh`` and ``setFields`` through
 :func:`coupling.foam.runner.run_app`) and renames it into place, so a case folder is either
 complete or absent. It refuses case names that are not a single plain path component and any
-path that would leave the parent folder.
+path that would leave the parent folder. The slope kind's ``setFieldsDict`` lists every field
+of ``0/``, so setFields writes them all back with literal values, one entry per patch, as
+OpenFOAM writes a time folder: VTK's OpenFOAM reader (ParaView, pyvista) reads the start
+folder, which it could not with the templates' ``$name`` values and ``#includeEtc``.
 
 Conventions: SI units throughout; gravity along -z; ``constant/hRef`` is the still water
 level (the top of the water column for the dam break), so the initial ``p_rgh = 0`` is the
@@ -584,6 +588,13 @@ class SlopeCase:
     ----------
     length, width, depth : float
         Channel extents, m: length in (0, 100], width in (0, 20], depth in (0, 50].
+    origin : tuple of float, shape (3,), or None
+        Lower corner of the mesh box, m (components within +-1e4); ``None``: the paper's
+        frame ``(0, -width/2, 0)``. A coupled run puts it at the DEM domain's lower corner,
+        so fluid and particles share one frame. The still water level, the water box and
+        ``hRef`` move with it: ``hRef = water_depth + up . (origin - (0, -width/2, 0))``
+        (``up = -g / |g|``), so ``gh`` and ``p_rgh`` in every cell equal those of the
+        paper's frame and only the coordinates change.
     water_depth : float
         Still water level above the floor, m, in [0, depth]; with ``free_surface`` off the
         whole channel is water.
@@ -608,6 +619,7 @@ class SlopeCase:
     sides: str = "wall"
     free_surface: bool = True
     top: str = "slip"
+    origin: tuple[float, float, float] | None = None
     fluid: CaseFluid = field(default_factory=CaseFluid)
     run: RunControl = field(default_factory=RunControl)
     numerics: Numerics = field(default_factory=Numerics)
@@ -616,6 +628,8 @@ class SlopeCase:
     def __post_init__(self) -> None:
         own = type(self).__name__
         _check_common(self)
+        if self.origin is not None:
+            object.__setattr__(self, "origin", _check_vector(own, "origin", self.origin, 1e4))
         _check_real(own, "length", self.length, 0.0, 100.0, lo_open=True)
         _check_real(own, "width", self.width, 0.0, 20.0, lo_open=True)
         _check_real(own, "depth", self.depth, 0.0, 50.0, lo_open=True)
@@ -634,8 +648,9 @@ class SlopeCase:
 
     def case_parameters(self) -> dict[str, object]:
         """Return the flat ``caseParameters`` mapping of this case."""
-        lo = (0.0, -0.5 * self.width, 0.0)
-        hi = (self.length, 0.5 * self.width, self.depth)
+        paper = (0.0, -0.5 * self.width, 0.0)
+        lo = paper if self.origin is None else self.origin
+        hi = (lo[0] + self.length, lo[1] + self.width, lo[2] + self.depth)
         params = _common_parameters(self)
         params.update(_box_parameters(lo, hi, self.cell_counts()))
         params["sideType"] = _SIDE_TYPES[self.sides]
@@ -644,8 +659,14 @@ class SlopeCase:
         else:
             params.update(topName="top", topType=_SIDE_TYPES[self.top])
         level = self.water_depth if self.free_surface else self.depth + 1.0
-        params.update(_selection_box(lo, hi, level))
-        params["hydrostaticRefHeight"] = self.water_depth if self.free_surface else self.depth
+        params.update(_selection_box(lo, hi, lo[2] + level))
+        ref = self.water_depth if self.free_surface else self.depth
+        g = self.fluid.gravity
+        g_norm = math.sqrt(sum(c * c for c in g))
+        if self.origin is not None and g_norm > 0.0:
+            # the height along -g of the box's move: keeps gh = g . C + |g| hRef per cell
+            ref -= sum(gc * (o - p) for gc, o, p in zip(g, lo, paper, strict=True)) / g_norm
+        params["hydrostaticRefHeight"] = ref
         return params
 
 

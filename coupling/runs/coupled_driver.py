@@ -12,10 +12,11 @@ Steps of :meth:`CoupledRun.run`:
 
 1. check the scene and lock the output folder (as the DEM driver does), write
    ``scene.resolved.toml``, build or pack the bodies;
-2. generate the OpenFOAM case ``<out>/fluid`` (the ``slope`` kind: length, width and depth
-   from the scene domain, still water level from ``fluid_properties.water_level``, periodic
-   (cyclic) sides when ``domain.periodic_y``, cells of ``coupled.cell_size``, free surface
-   from ``coupled.free_surface``; without a free surface the box is closed by a wall lid),
+2. generate the OpenFOAM case ``<out>/fluid`` (the ``slope`` kind: its box the scene domain,
+   lower corner, length, width and depth, so that the mesh and the particles share one
+   frame; still water level from ``fluid_properties.water_level``, periodic (cyclic) sides
+   when ``domain.periodic_y``, cells of ``coupled.cell_size``, free surface from
+   ``coupled.free_surface``; without a free surface the box is closed by a wall lid),
    with ``couplingProperties`` mode ``exchange``, the exchange folder ``<out>/fluid/exchange``,
    fields in binary, time folders every ``time.output_interval`` (asked for by the DEM) and
    ``case.foam`` for ParaView;
@@ -174,6 +175,7 @@ _CASE_KEYS = (
     ("SlopeCase.width", "domain.upper[1] - domain.lower[1] (the fluid mesh's width)"),
     ("SlopeCase.depth", "domain.upper[2] - domain.lower[2] (the fluid mesh's depth)"),
     ("SlopeCase.water_depth", "fluid_properties.water_level - domain.lower[2]"),
+    ("SlopeCase.origin", "domain.lower (the fluid mesh's lower corner)"),
     ("SlopeCase.cell_size", "coupled.cell_size"),
     ("SlopeCase:", "coupled.cell_size"),
     ("CaseFluid.rho_water", "fluid_properties.density"),
@@ -339,13 +341,15 @@ class CoupledRun:
 
     # ------------------------------------------------------------------ fluid case
     def fluid_case(self):
-        """The :class:`coupling.foam.case.SlopeCase` of this scene (fluid coordinates)."""
+        """The :class:`coupling.foam.case.SlopeCase` of this scene, its mesh box the DEM
+        domain (``origin = domain.lower``: fluid and particles share one frame)."""
         s, c, fp = self.scene, self.cfg, self.scene.fluid_properties
         lo, ext = np.asarray(s.domain.lower), np.asarray(s.domain.extent)
         return SlopeCase(
             length=float(ext[0]),
             width=float(ext[1]),
             depth=float(ext[2]),
+            origin=tuple(float(v) for v in lo),
             water_depth=float(np.clip(fp.water_level - lo[2], 0.0, ext[2])),
             cell_size=c.cell_size,
             sides="cyclic" if s.domain.periodic_y else "wall",
@@ -382,7 +386,8 @@ class CoupledRun:
         )
 
     def _grid(self, case_dir):
-        """The case's uniform grid moved into DEM coordinates (domain.lower = mesh lower)."""
+        """The case's uniform grid, its origin the scene's exact ``domain.lower`` (the mesh's
+        lower corner, up to the rounding of its points)."""
         g = UniformGrid.from_case(case_dir)
         return UniformGrid(
             np.asarray(self.scene.domain.lower, dtype=np.float64), g.spacing, g.shape, g.periodic
