@@ -1,6 +1,14 @@
-"""Fixtures shared by the test folders: the compiled coupled solver."""
+"""Fixtures shared by the test folders: the compiled coupled solver; no packing cache.
+
+Every test packs afresh (``GRAVELFOAM_PACKING_CACHE=off``) unless it sets its own cache folder,
+so no test reads a packing that another test or an earlier run stored.
+"""
+
+import os
 
 import pytest
+
+os.environ["GRAVELFOAM_PACKING_CACHE"] = "off"
 
 
 @pytest.fixture(scope="module")

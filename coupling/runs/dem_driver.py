@@ -27,6 +27,7 @@ left, the run stops with :class:`DomainLeft`.
 """
 
 import math
+import os
 import signal
 import time
 from pathlib import Path
@@ -82,12 +83,29 @@ class RunInterrupted(RuntimeError):
 #: DEM steps between checks for a stop signal.
 QUIESCENT_EVERY = 10
 STEPS_PER_CHECK = 200
+#: Environment variable: the packing cache's folder, or "off" (:func:`packing_cache`).
+PACKING_CACHE_VARIABLE = "GRAVELFOAM_PACKING_CACHE"
 #: Removed bodies logged one per line at each check (the rest in one line).
 MAX_REMOVAL_LINES = 50
 
 
 class DomainLeft(ParticleFault):
     """Bodies left the domain and the scene says to stop."""
+
+
+def packing_cache():
+    """The packing cache of this machine (:class:`dem.packing_cache.PackingCache`), or None.
+
+    ``$GRAVELFOAM_PACKING_CACHE`` names its folder, or is ``off``; default
+    ``<build folder>/packings`` (:func:`coupling.foam.paths.build_dir`).
+    """
+    from coupling.foam.paths import build_dir
+    from dem.packing_cache import PackingCache
+
+    where = os.environ.get(PACKING_CACHE_VARIABLE, "")
+    if where.strip().lower() == "off":
+        return None
+    return PackingCache(Path(where).expanduser() if where else build_dir() / "packings")
 
 
 class DemRun:
@@ -150,8 +168,9 @@ class DemRun:
                 angular_velocity=p.angular_velocity,
             ), report
         from dem.packing import RainPacker
+        from dem.packing_cache import packing_key
 
-        packer = RainPacker(
+        inputs = (
             packing_of(s, self.shapes),
             self.shapes.templates,
             self.material,
@@ -159,18 +178,31 @@ class DemRun:
             s.domain.lower,
             s.domain.upper,
             self.walls,
-            gravity=s.gravity,
-            periodic_y=s.domain.periodic_y,
-            skin=self._skin(),
-            progress=self.progress.message,
         )
+        options = {"gravity": s.gravity, "periodic_y": s.domain.periodic_y, "skin": self._skin()}
         t0 = time.monotonic()
-        packed = packer.pack()
+        cache = packing_cache()
+        key = packing_key(*inputs, **options) if cache is not None else None
+        packed = cache.load(key) if cache is not None else None
+        if packed is not None:
+            self.progress.message(f"packing: reused {cache.path(key)} (same packing inputs)")
+            cached = {"cache": "reused", "cache_file": str(cache.path(key))}
+            cached["packing_wall_time_s"] = packed["report"].get("wall_time_s")
+        else:
+            packed = RainPacker(*inputs, **options, progress=self.progress.message).pack()
+            packed["report"]["wall_time_s"] = time.monotonic() - t0
+            cached = {"cache": "off"}
+            if cache is not None:
+                try:
+                    cached = {"cache": "stored", "cache_file": str(cache.store(key, packed))}
+                except OSError as exc:  # a cache that cannot be written only costs time
+                    cached = {"cache": f"not stored: {exc.strerror or exc}"}
         self.n_bed_bodies = int(packed["n_bed"])
         self.timings["packing_s"] = time.monotonic() - t0
         report = {
             "source": "generated",
             **packed["report"],
+            **cached,
             "wall_time_s": self.timings["packing_s"],
         }
         return build_bodies(
