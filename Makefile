@@ -9,6 +9,9 @@ PY := $(VENV)/bin/python
 VENV_STAMP := $(VENV)/.installed
 SCENES ?= scenes/quick_spheres.toml scenes/quick_gravel.toml
 OUT ?= out
+# scenes at once (0 = one per core) and packing seeds per scene (an ensemble when > 1)
+JOBS ?= 0
+SEEDS ?= 1
 PYTEST_ARGS ?=
 
 .PHONY: setup venv openfoam liggghts case test bench bench-dem bench-scaling bench-gpu lint format clean
@@ -47,7 +50,7 @@ liggghts:
 	  else echo "LIGGGHTS is missing: run 'sudo apt-get install -y liggghts'" >&2; exit 1; fi; }
 
 case: setup
-	$(VENV)/bin/gravelfoam case $(SCENES) --out $(OUT)
+	$(VENV)/bin/gravelfoam case $(SCENES) --out $(OUT) --jobs $(JOBS) --seeds $(SEEDS)
 
 test: setup
 	$(PY) -m pytest $(PYTEST_ARGS)

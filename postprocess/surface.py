@@ -47,6 +47,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dem.rest import rest_threshold as _rest_threshold
 from postprocess.clusters import default_gap, largest_cluster, periodic_images
 from postprocess.runfile import MemberSpheres
 from postprocess.sorting import ray_tops
@@ -293,9 +294,9 @@ def cluster_front(spheres, n_bodies, body_volume, gap=None, candidates=None, per
 
 
 def rest_threshold(mass, d_m, g=9.81):
-    """Rest velocity (m/s) and kinetic energy (J) for bodies of total mass ``sum(mass)``."""
-    v = 0.01 * np.sqrt(g * d_m)
-    return float(v), float(0.5 * np.sum(mass) * v * v)
+    """Rest velocity (m/s) and kinetic energy (J) for bodies of total mass ``sum(mass)``
+    (:mod:`dem.rest`: the definition the run drivers use too)."""
+    return _rest_threshold(mass, d_m, g)
 
 
 def time_to_rest(times, kinetic_energy, threshold, t0=0.0):

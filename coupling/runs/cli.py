@@ -8,10 +8,12 @@
     The same, with the scene the run folder holds (``DIR/scene.resolved.toml``).
 ``gravelfoam post DIR [DIR2] [--reference TOML]``
     Post-process run folders (metrics.json, figures, report) into DIR/results.
-``gravelfoam case SCENE... --out ROOT``
-    Run each scene into ROOT/<scene name>, then post-process them side by side. Every scene
+``gravelfoam case SCENE... --out ROOT [--jobs N] [--seeds N] [--overwrite]``
+    Run each scene into ROOT/<name>, then post-process them side by side. Every scene
     is checked (names distinct, each run set up as far as it can be without writing) before
-    the first one runs.
+    the first one runs. Like make, a finished run of the same scene is kept, an unfinished
+    one resumes and a changed scene runs again (:mod:`coupling.runs.case`); ``--jobs`` runs
+    scenes in parallel processes, ``--seeds`` runs an ensemble of packings of each scene.
 ``gravelfoam foam SCENE.toml --out DIR [--overwrite | --resume]``
     Generate and run a fluid-only OpenFOAM scene (``[foam_case]``, :mod:`coupling.foam.scene`)
     in DIR/fluid: blockMesh, setFields, (decomposePar,) the solver with progress,
@@ -30,6 +32,7 @@ Ctrl-C), with a final checkpoint written.
 
 import argparse
 import errno
+import os
 import sys
 from pathlib import Path
 
@@ -75,8 +78,31 @@ def _make_run(scene, out_dir, overwrite, resume=False):
     return DemRun(scene, out_dir, overwrite=overwrite, resume=resume)
 
 
-def _run_scene(scene_path, out_dir, overwrite, resume=False):
-    return _make_run(load_scene(scene_path), out_dir, overwrite, resume).run()
+def _exit_status(command):
+    """Call ``command()``; return its exit status, or print an expected error as one
+    ``gravelfoam: error:`` line and return the error's status (unexpected ones propagate)."""
+    try:
+        return command()
+    except (SceneError, RunFolderError, FoamNotInstalledError) as exc:
+        print(f"gravelfoam: error: {exc}", file=sys.stderr)
+        return 2
+    except (Exception, KeyboardInterrupt) as exc:
+        handled = _run_error(exc)
+        if handled is None:
+            raise
+        print(f"gravelfoam: error: {handled[1]}", file=sys.stderr)
+        return handled[0]
+
+
+def _run_loaded(scene, out_dir, overwrite, resume):
+    print(f"particles: {_make_run(scene, out_dir, overwrite, resume).run()}")
+    return 0
+
+
+def run_and_report(scene, out_dir, overwrite=False, resume=False):
+    """Run a loaded scene; print an error as ``gravelfoam run`` does and return the exit status
+    (a run of ``gravelfoam case``, also in its own process with ``--jobs``)."""
+    return _exit_status(lambda: _run_loaded(scene, out_dir, overwrite, resume))
 
 
 def _refuse_shared_names(paths, scenes):
@@ -132,6 +158,59 @@ def _foam(scene_path, out_dir, overwrite, resume=False):
     return 0
 
 
+def _case(args):
+    """``gravelfoam case``: plan every scene, run what is out of date, post-process."""
+    from coupling.runs import case
+
+    scenes = [load_scene(p) for p in args.scenes]  # check all before running any
+    _refuse_shared_names(args.scenes, scenes)
+    if args.jobs < 0:
+        raise SceneError(f"--jobs = {args.jobs}: must be >= 0 (0 = one per core)")
+    n_jobs = args.jobs or (os.cpu_count() or 1)
+    runs = case.seeded_scenes(scenes, args.seeds)
+    jobs = [case.plan_job(s, args.out / s.name, args.overwrite) for s in runs]
+    for job in jobs:
+        if job.action != "done":
+            _make_run(job.scene, job.folder, job.overwrite, job.resume)  # checks, writes nothing
+    for job in jobs:
+        if job.action == "done":
+            print(f"case: {job.scene.name}: up to date ({job.reason}): {job.folder}")
+        else:
+            print(f"case: {job.scene.name}: {job.action} ({job.reason})")
+    todo = [j for j in jobs if j.action != "done"]
+    if n_jobs > 1 and len(todo) > 1:
+        codes = case.run_side_by_side(todo, args.out, n_jobs)
+    else:
+        codes = []
+        for job in todo:
+            codes.append(run_and_report(job.scene, job.folder, job.overwrite, job.resume))
+            if codes[-1] != 0:
+                break
+        codes += [None] * (len(todo) - len(codes))
+    statuses = iter(codes)
+    case.write_case_summary(
+        args.out, jobs, [0 if j.action == "done" else next(statuses) for j in jobs]
+    )
+    failed = [c for c in codes if c not in (0, None)]
+    if failed:
+        return failed[0]
+    groups = case.post_groups(jobs, len(scenes), args.seeds)
+    if todo or any(not case.report_path(j.folder).is_file() for j in jobs):
+        for dirs in groups:
+            status = _post(dirs, args.reference)
+            if status != 0:
+                return status
+    if args.seeds > 1:
+        from postprocess.ensemble import write_ensemble
+
+        members = case.ensemble_members(jobs, scenes, args.seeds)
+        path = write_ensemble(args.out, members, args.reference)
+        print(f"case: ensemble report {path}")
+    for job in jobs:
+        print(f"case: report {case.report_path(job.folder)}")
+    return 0
+
+
 def _post(dirs, reference):
     from postprocess.cli import main as post_main
 
@@ -179,13 +258,32 @@ def main(argv=None):
         "case",
         help="run several scenes into ROOT/<name>, then post-process them together",
         description="Check every scene first (distinct names, each run set up as far as it "
-        "can be without writing), then run them one after the other and post-process.",
+        "can be without writing), then run what is out of date (a finished run of the same "
+        "scene is kept, an unfinished one resumes from its checkpoint, a changed scene runs "
+        "again), one after the other or --jobs at once, and post-process.",
         epilog=EXIT_STATUS,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     case.add_argument("scenes", type=Path, nargs="+", help="scene files (TOML)")
     case.add_argument("--out", type=Path, required=True, help="root folder of the runs")
-    case.add_argument("--overwrite", action="store_true", help="replace runs already in ROOT")
+    case.add_argument(
+        "--overwrite", action="store_true", help="run every scene again, replacing its run"
+    )
+    case.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        metavar="N",
+        help="run up to N scenes at once, each in its own process (default 1; 0 = one per core)",
+    )
+    case.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        metavar="N",
+        help="run each scene with N packing seeds (seed, seed+1, ...) into ROOT/<name>_seed<s> "
+        "and report each metric's mean and standard error over them (default 1)",
+    )
     case.add_argument("--reference", type=Path, help="TOML of the paper's numbers to compare with")
     foam = sub.add_parser(
         "foam",
@@ -205,42 +303,29 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.command == "run" and args.out is None and not args.scene.is_dir():
         parser.error("run: --out is required with a scene file")
-    try:
-        if args.command == "foam" or (args.command == "run" and is_foam_scene(args.scene)):
-            return _foam(args.scene, args.out, args.overwrite, args.resume)
-        if args.command == "run":
-            scene_path, out = args.scene, args.out
-            if scene_path.is_dir():
-                if not args.resume:
-                    raise RunFolderError(
-                        f"{scene_path} is a folder: give a scene file, or --resume to continue "
-                        "the run in that folder"
-                    )
-                out = scene_path if out is None else out
-                scene_path = scene_path / RESOLVED_SCENE
-                if not scene_path.is_file():
-                    raise RunFolderError(f"--resume: {scene_path} not found (not a run folder?)")
-            h5 = _run_scene(scene_path, out, args.overwrite, args.resume)
-            print(f"particles: {h5}")
-            return 0
-        if args.command == "post":
-            return _post(args.dirs, args.reference)
-        scenes = [load_scene(p) for p in args.scenes]  # check all before running any
-        _refuse_shared_names(args.scenes, scenes)
-        dirs = [args.out / scene.name for scene in scenes]
-        runs = [_make_run(s, d, args.overwrite) for s, d in zip(scenes, dirs, strict=True)]
-        for run in runs:
-            run.run()
-        return _post(dirs, args.reference)
-    except (SceneError, RunFolderError, FoamNotInstalledError) as exc:
-        print(f"gravelfoam: error: {exc}", file=sys.stderr)
-        return 2
-    except (Exception, KeyboardInterrupt) as exc:
-        handled = _run_error(exc)
-        if handled is None:
-            raise
-        print(f"gravelfoam: error: {handled[1]}", file=sys.stderr)
-        return handled[0]
+    return _exit_status(lambda: _command(args))
+
+
+def _command(args):
+    """Run the parsed command; returns its exit status (errors raise)."""
+    if args.command == "foam" or (args.command == "run" and is_foam_scene(args.scene)):
+        return _foam(args.scene, args.out, args.overwrite, args.resume)
+    if args.command == "run":
+        scene_path, out = args.scene, args.out
+        if scene_path.is_dir():
+            if not args.resume:
+                raise RunFolderError(
+                    f"{scene_path} is a folder: give a scene file, or --resume to continue "
+                    "the run in that folder"
+                )
+            out = scene_path if out is None else out
+            scene_path = scene_path / RESOLVED_SCENE
+            if not scene_path.is_file():
+                raise RunFolderError(f"--resume: {scene_path} not found (not a run folder?)")
+        return _run_loaded(load_scene(scene_path), out, args.overwrite, args.resume)
+    if args.command == "post":
+        return _post(args.dirs, args.reference)
+    return _case(args)
 
 
 if __name__ == "__main__":

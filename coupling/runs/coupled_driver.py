@@ -149,8 +149,8 @@ from coupling.runs.dem_driver import DemRun, RunInterrupted
 from coupling.runs.progress import Progress
 from coupling.runs.run_folder import RunFolder, RunFolderError
 from coupling.scene.budget import check_run
-from coupling.scene.schema import SceneError, scene_to_dict, write_resolved_scene
-from coupling.scene.toml_write import dumps_toml
+from coupling.scene.schema import SceneError, scene_digest, write_resolved_scene
+from coupling.scene.schema import scene_text as scene_text_of
 from dem.atomic_write import write_json_atomic
 from dem.output import ParticleFileWriter, export_paraview, read_particle_file
 
@@ -278,6 +278,12 @@ class CoupledRun:
     ):
         if scene.fluid != "coupled" or scene.coupled is None:
             raise SceneError(f'{scene.name}: CoupledRun needs fluid = "coupled"')
+        if scene.time.until_rest:
+            raise SceneError(
+                f"{scene.source_path}: time.until_rest = true: not available with "
+                'fluid = "coupled" (the run goes to time.end); allowed with fluid = "none" or '
+                '"quiescent"'
+            )
         self.scene = scene
         self.cfg = scene.coupled
         self.out = Path(out_dir)
@@ -551,9 +557,15 @@ class CoupledRun:
         s = self.scene
         with (
             self.dem.signals,
-            RunFolder(self.out, s.name, overwrite=self.overwrite, resume=self.resume) as folder,
+            RunFolder(
+                self.out,
+                s.name,
+                overwrite=self.overwrite,
+                resume=self.resume,
+                scene_digest=scene_digest(s),
+            ) as folder,
         ):
-            scene_text = dumps_toml(scene_to_dict(s))
+            scene_text = scene_text_of(s)
             self._log(self.estimate.describe())
             if self.cfg.n_procs > 1:
                 warnings.warn(

@@ -3,10 +3,13 @@
 Steps: check the scene and what the run needs (:mod:`coupling.scene.budget`: DEM steps and
 memory, refused in the constructor, before anything is written; the estimate is the first
 progress line), prepare and lock the output folder, write ``scene.resolved.toml``,
-build or pack the bodies (``packing.json`` reports the packing), then advance the DEM to
-``time.end`` writing ``particles.h5`` every ``time.output_interval`` (frame 0 = the start,
-when the gate is still in place), with progress and an ETA on stderr; ParaView files
-(``vtk/particles.pvd``) are written from the particle file at the end.
+build or pack the bodies (``packing.json`` reports the packing; a rain packing with the same
+inputs as an earlier one on this machine is reused from the packing cache,
+:mod:`dem.packing_cache`, bit for bit), then advance the DEM to ``time.end`` (or until the
+deposit is at rest, ``time.until_rest``: :mod:`dem.rest`) writing ``particles.h5`` every
+``time.output_interval`` (frame 0 = the start, when the gate is still in place), with
+progress and an ETA on stderr; ParaView files (``vtk/particles.pvd``) are written from the
+particle file at the end.
 
 Checkpoints (:mod:`coupling.runs.checkpoint`): with ``run.checkpoint_interval > 0`` the full DEM
 state is saved to ``checkpoint.npz`` after the first output frame at or past each multiple of
@@ -51,10 +54,11 @@ from coupling.scene.build import (
     time_step,
     walls_of,
 )
-from coupling.scene.schema import scene_to_dict, write_resolved_scene
-from coupling.scene.toml_write import dumps_toml
+from coupling.scene.schema import scene_digest, write_resolved_scene
+from coupling.scene.schema import scene_text as scene_text_of
 from dem.atomic_write import write_json_atomic
 from dem.output import ParticleFileWriter, export_paraview, read_particle_file
+from dem.rest import RestWatch
 from dem.simulation import ParticleFault, Simulation
 from dem.state import build_bodies
 
@@ -150,6 +154,10 @@ class DemRun:
         self.n_bed_bodies = 0
         self.progress = Progress(scene.name, 0.0, scene.time.end)
         self.timings = {}
+        #: with ``time.until_rest``: when the run stopped at rest (None: it ran to the end)
+        self.stopped_at_rest = None
+        #: a resumed run's time from which the deposit was at rest (its checkpoint's record)
+        self.resumed_quiet_since = None
 
     # ------------------------------------------------------------------ bodies
     def _bodies(self):
@@ -262,9 +270,15 @@ class DemRun:
         s = self.scene
         with (
             self.signals,
-            RunFolder(self.out, s.name, overwrite=self.overwrite, resume=self.resume) as folder,
+            RunFolder(
+                self.out,
+                s.name,
+                overwrite=self.overwrite,
+                resume=self.resume,
+                scene_digest=scene_digest(s),
+            ) as folder,
         ):
-            scene_text = dumps_toml(scene_to_dict(s))
+            scene_text = scene_text_of(s)
             if self.estimate is not None:
                 self._message(self.estimate.describe())
             if self.resume:
@@ -299,7 +313,8 @@ class DemRun:
             self.progress.update(sim.time, force=True)
             if self.vtk:
                 export_paraview(read_particle_file(h5), self.out / "vtk")
-            folder.write_marker("finished", timings=self.timings, n_steps=sim.n_steps)
+            rest = {} if self.stopped_at_rest is None else {"at_rest": self.stopped_at_rest}
+            folder.write_marker("finished", timings=self.timings, n_steps=sim.n_steps, **rest)
         return h5
 
     def _resumed_simulation(self, scene_text):
@@ -309,6 +324,7 @@ class DemRun:
         sim = self.simulation(bodies, spheres)
         restore_simulation(sim, data)
         self.progress.message(f"resuming from {path.name} at t = {sim.time:.6g} s")
+        self.resumed_quiet_since = meta.get("rest_quiet_since")
         return sim, int(meta["next_frame"])
 
     def _message(self, text):
@@ -365,8 +381,11 @@ class DemRun:
         self._message(f"{sim.bodies.n} of {sim.n_original} bodies remain in the run")
         return keep
 
-    def _checkpoint(self, sim, next_frame, scene_text):
-        save_checkpoint(sim, self.out, meta={"scene": scene_text, "next_frame": next_frame})
+    def _checkpoint(self, sim, next_frame, scene_text, watch=None):
+        meta = {"scene": scene_text, "next_frame": next_frame}
+        if watch is not None and watch.quiet_since is not None:
+            meta["rest_quiet_since"] = watch.quiet_since  # a resume goes on counting the hold
+        save_checkpoint(sim, self.out, meta=meta)
 
     def _time_loop(self, sim, fluid, writer, first_frame, scene_text):
         s = self.scene
@@ -375,13 +394,14 @@ class DemRun:
         last_ck = math.floor(sim.time / interval + 1e-9) if interval > 0 else 0
         # armed for the whole loop: a signal during output or a checkpoint is seen at the
         # next frame's advance, never as a KeyboardInterrupt in the middle of a write
+        watch = self.rest_watch(sim)
         self.signals.armed = True
         try:
             for k in range(first_frame, n_out + 1):
                 t_next = min(k * s.time.output_interval, s.time.end)
                 stopped = self._advance(sim, t_next, fluid)  # a pending signal: one chunk
                 if stopped:
-                    self._checkpoint(sim, k, scene_text)
+                    self._checkpoint(sim, k, scene_text, watch)
                     name = signal.Signals(self.signals.signum).name
                     raise RunInterrupted(
                         f"{name}: run stopped at t = {sim.time:.6g} s (step {sim.n_steps}); "
@@ -394,13 +414,40 @@ class DemRun:
                 self.progress.update(
                     sim.time, f"({sim.bodies.n} bodies, {sim.neighbours.n_builds} list builds)"
                 )
+                at_rest = watch is not None and watch.update(sim.time, sim.snapshot()["velocity"])
                 if interval > 0:
                     n_ck = math.floor(sim.time / interval + 1e-9)
-                    if n_ck > last_ck or k == n_out:
-                        self._checkpoint(sim, k + 1, scene_text)
+                    if n_ck > last_ck or k == n_out or at_rest:
+                        self._checkpoint(sim, k + 1, scene_text, watch)
                         last_ck = n_ck
+                if at_rest:
+                    self.stopped_at_rest = self.rest_message(watch, sim.time)
+                    break
         finally:
             self.signals.armed = False
+
+    def rest_watch(self, sim):
+        """The :class:`dem.rest.RestWatch` of a ``time.until_rest`` run (None otherwise)."""
+        s = self.scene
+        if not s.time.until_rest:
+            return None
+        gate = max((w.remove_at for w in s.walls if w.remove_at is not None), default=0.0)
+        g = float(np.linalg.norm(s.gravity)) or 9.81
+        watch = RestWatch(
+            sim.user_static["mass"], sim.user_static["diameter"], g, gate, s.time.rest_hold
+        )
+        watch.quiet_since = self.resumed_quiet_since
+        return watch
+
+    def rest_message(self, watch, t):
+        """Say that the run stops at rest (progress line); returns the marker's record."""
+        self.progress.message(
+            f"at rest since t = {watch.quiet_since:.4g} s (kinetic energy below "
+            f"{watch.threshold:.3g} J, RMS speed < {watch.v_rest:.3g} m/s, for "
+            f"{self.scene.time.rest_hold:.3g} s): stopping at t = {t:.4g} s of at most "
+            f"{self.scene.time.end:.4g} s"
+        )
+        return {"at_rest_since": watch.quiet_since, "stopped_at": t}
 
     def _fluid_model(self, sim):
         if self.scene.fluid != "quiescent":

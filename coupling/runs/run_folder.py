@@ -1,10 +1,10 @@
 """The output folder of a run: refuse to clobber another run, lock against a second writer.
 
 A run folder is marked by ``gravelfoam-run.json`` (a JSON object: scene name, status, time of
-the last update, and what the run adds). A folder that exists and holds anything else is
-refused; one that holds another run is refused unless ``overwrite`` (its run files are then
-removed) or ``resume``. While a run is going, an exclusive ``flock`` on ``.lock`` refuses a
-second process writing into the same folder.
+the last update, the resolved scene's digest, and what the run adds). A folder that exists
+and holds anything else is refused; one that holds another run is refused unless
+``overwrite`` (its run files are then removed) or ``resume``. While a run is going, an
+exclusive ``flock`` on ``.lock`` refuses a second process writing into the same folder.
 
 A refused command leaves the folder as it was (only ``.lock`` is created if it was missing):
 
@@ -79,11 +79,16 @@ class RunFolder:
     path : str or Path
     scene_name : str
     overwrite, resume : bool
+    scene_digest : str, optional
+        :func:`coupling.scene.schema.scene_digest` of the scene run, kept in every marker
+        written (``gravelfoam case`` compares it to tell a finished run of the same scene
+        from a changed one).
     """
 
-    def __init__(self, path, scene_name, *, overwrite=False, resume=False):
+    def __init__(self, path, scene_name, *, overwrite=False, resume=False, scene_digest=None):
         self.path = Path(path).resolve()
         self.scene_name = scene_name
+        self.scene_digest = scene_digest
         self.overwrite = overwrite
         self.resume = resume
         self._lock_fd = None
@@ -170,7 +175,10 @@ class RunFolder:
 
     def write_marker(self, status, **extra):
         """Atomically write the run marker with ``status``."""
-        info = {"scene": self.scene_name, "status": status, "updated": time.time(), **extra}
+        info = {"scene": self.scene_name, "status": status, "updated": time.time()}
+        if self.scene_digest is not None:
+            info["scene_digest"] = self.scene_digest
+        info.update(extra)
         write_text_atomic(self.path / MARKER, json.dumps(info, indent=1))
         self._status = status
 

@@ -435,6 +435,12 @@ class TimeConfig:
         height.
     allow_unsafe_dt : bool
         Accept an explicit ``dt`` above the safe step.
+    until_rest : bool
+        Stop before ``end`` once every body has been at rest (:mod:`dem.rest`) for
+        ``rest_hold`` seconds after the gate's removal; ``end`` is then the longest the run
+        may take.
+    rest_hold : float
+        Seconds the deposit must stay at rest, s, [output_interval, end].
     """
 
     end: float
@@ -444,6 +450,8 @@ class TimeConfig:
     steps_per_contact: int = 20
     impact_velocity: float = 0.0
     allow_unsafe_dt: bool = False
+    until_rest: bool = False
+    rest_hold: float = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -1398,7 +1406,16 @@ def _read_time(top: _Table) -> TimeConfig:
         steps_per_contact=t.integer("steps_per_contact", 20, 5, 10_000),
         impact_velocity=t.number("impact_velocity", 0.0, 0.0, 1e3),
         allow_unsafe_dt=t.flag("allow_unsafe_dt", False),
+        until_rest=t.flag("until_rest", False),
+        rest_hold=_read_rest_hold(t, end),
     )
+
+
+def _read_rest_hold(t: _Table, end: float) -> float:
+    """``time.rest_hold`` in [output_interval, end]: at least two frames at rest."""
+    interval = t.number("output_interval", lo=0.0, hi=end, lo_open=True)
+    default = min(max(0.5, interval), end)
+    return t.number("rest_hold", default, interval, end)
 
 
 def _read_neighbours(top: _Table) -> NeighbourConfig:
@@ -1786,6 +1803,21 @@ def _bodies_csv_text(p: ExplicitParticles) -> str:
         ",".join(map(repr, row)) + "," + shape for row, shape in zip(table, p.shape, strict=True)
     ]
     return header + "\n" + "\n".join(rows) + "\n"
+
+
+def scene_text(scene: Scene) -> str:
+    """The fully resolved scene as TOML text: what ``particles.h5`` and checkpoints record.
+
+    Two scenes that run the same give the same text (the source file's path is not in it).
+    """
+    return dumps_toml(scene_to_dict(scene))
+
+
+def scene_digest(scene: Scene) -> str:
+    """SHA-256 (hex) of :func:`scene_text`: the run marker's record of what was run."""
+    import hashlib
+
+    return hashlib.sha256(scene_text(scene).encode("utf-8")).hexdigest()
 
 
 def write_resolved_scene(
