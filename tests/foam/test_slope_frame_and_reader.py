@@ -128,3 +128,27 @@ def test_generated_start_folder_reads_without_vtk_messages(tmp_path, variant):
     z = np.asarray(mesh.cell_centers().points)[:, 2]
     level = 0.14 if case.free_surface else 1.0
     np.testing.assert_array_equal(water, (z < want[2] + level).astype(water.dtype))
+
+
+@pytest.mark.openfoam
+def test_dambreak_start_folder_reads_without_vtk_messages(tmp_path):
+    import pyvista as pv
+
+    from coupling.foam.case import DamBreakCase, generate_case
+    from coupling.foam.env import foam_environment
+    from coupling.foam.errors import FoamNotInstalledError
+
+    try:
+        foam_environment()
+    except FoamNotInstalledError as exc:
+        pytest.skip(str(exc))
+    path = generate_case(DamBreakCase(cell_size=0.05715 / 5), tmp_path, "case")
+    with pv.VtkErrorCatcher(raise_errors=False, send_to_logging=False) as caught:
+        reader = pv.OpenFOAMReader(str(path / "case.foam"))
+        reader.skip_zero_time = False
+        reader.enable_all_cell_arrays()
+        reader.set_active_time_value(0.0)
+        mesh = reader.read()["internalMesh"]
+    assert [f"{e.kind}: {e.alert}" for e in caught.events] == []
+    assert {"U", "p_rgh", "nut", "alpha.water"} <= set(mesh.cell_data.keys())
+    assert 0 < float(np.mean(mesh.cell_data["alpha.water"])) < 1
