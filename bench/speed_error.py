@@ -33,7 +33,7 @@ gain is the CPU-time ratio (the machine is shared: the wall time depends on the 
 
 Results are merged per knob into ``docs/bench/speed_error.json`` (rerunning one knob keeps
 the others), from which ``docs/bench/speed_error.{csv,md,png}`` are regenerated. The packing
-time is measured by wrapping the driver's ``_bodies`` call of each run.
+time is measured by wrapping the driver's ``bodies`` call of each run.
 Usage: ``python bench/speed_error.py [--only KEY[,KEY]] [--seeds N] [--reuse] [--report]``.
 """
 
@@ -361,7 +361,7 @@ def run_one(scene_dict):
             dem = run.dem
         else:
             run = dem = DemRun(scene, run_dir, overwrite=True, vtk=False)
-        bodies = dem._bodies
+        bodies = dem.bodies
 
         def timed_bodies():
             a, b = time.monotonic(), time.process_time()
@@ -371,7 +371,7 @@ def run_one(scene_dict):
                 pack["wall"] = time.monotonic() - a
                 pack["cpu"] = time.process_time() - b
 
-        dem._bodies = timed_bodies
+        dem.bodies = timed_bodies
         run.run()
         rec["status"] = "ok"
     except Exception as exc:  # an unstable or refused setting is a result, not a crash

@@ -20,9 +20,11 @@ Per body, each DEM step or every ``every`` steps (:meth:`QuiescentFluid.apply`):
   implicitly into the loads by :func:`coupling.physics.drag.added_mass_loads` (contact forces still
   act on the bare mass).
 
-The loads go through ``Simulation.set_fluid_loads`` in user order; beta is integrated
-implicitly by the DEM kick, so the drag is stable for any relaxation time. Between updates
-(``every > 1``) beta and the buoyancy are held fixed (lagged by up to ``every - 1`` steps).
+The loads go through ``Simulation.set_fluid_loads`` in user order
+(:meth:`QuiescentFluid.apply`; with :meth:`QuiescentFluid.steps_until` the model is a
+:class:`coupling.runs.fluid_forces.FluidForces`); beta is integrated implicitly by the DEM
+kick, so the drag is stable for any relaxation time. Between updates (``every > 1``) beta and
+the buoyancy are held fixed (lagged by up to ``every - 1`` steps).
 """
 
 from __future__ import annotations
@@ -72,7 +74,7 @@ class QuiescentFluid:
     eps_cell : float, optional
         Cell edge of the local estimate, m (default 4 d_max).
     every : int
-        Recompute the loads every this many DEM steps in :meth:`run`.
+        Recompute the loads every this many DEM steps (:meth:`run`, :meth:`steps_until`).
     """
 
     def __init__(
@@ -179,6 +181,14 @@ class QuiescentFluid:
             fluid_velocity=np.zeros((sim.bodies.n, 3)),
         )
         return loads
+
+    def steps_until(self, sim, t_end):
+        """DEM steps to take with the loads just applied towards ``t_end`` (s): ``every``, or
+        the steps left (at least one while more than half a step is left); 0 once there.
+        (:class:`coupling.runs.fluid_forces.FluidForces`.)"""
+        if not sim.time < t_end - 0.5 * sim.dt:
+            return 0
+        return max(1, min(self.every, int(round((t_end - sim.time) / sim.dt))))
 
     def run(self, sim, n_steps):
         """Advance ``n_steps`` DEM steps, re-applying the loads every ``every`` steps."""

@@ -74,22 +74,29 @@ CPU time, the coupling overhead (exchange I/O + mapping) as a fraction of the ma
 wall time, and the coupling loss (:func:`coupling_loss`: the share of the loop's wall time
 beyond the DEM's and the solver's own work); the same numbers go into the run marker.
 
-Serial (default): at macro step n the DEM reads the fluid fields of t_n, advances to t_n+1
-and sends the particle fields of t_n+1 (the drag coefficients of the step and the bodies'
-mean velocity over it); the fluid then advances while the DEM waits. Concurrent
-(``coupled.concurrent``, unresolved mode): as soon as the DEM reaches t_n it sends the
-particle fields of t_n (the bodies' solid fraction and velocity at t_n, Ksl from the drag
+The macro steps run on the one time loop of every driver (:class:`coupling.runs.loop.TimeLoop`:
+a frame's advance does the macro steps up to the next output time, then the frame callbacks of
+:meth:`CoupledRun.frame_callbacks`). The fluid forces are the mode's
+(:mod:`coupling.runs.exchange_forces`) and the order of the DEM's advance and its message is
+the run's order object (:mod:`coupling.runs.exchange_order`), so neither is a branch here.
+
+Serial (default, :class:`coupling.runs.exchange_order.SerialOrder`): at macro step n the DEM
+reads the fluid fields of t_n, advances to t_n+1 and sends the particle fields of t_n+1 (the
+drag coefficients of the step and the bodies' mean velocity over it); the fluid then advances
+while the DEM waits. Concurrent (``coupled.concurrent``, unresolved mode,
+:class:`coupling.runs.exchange_order.ConcurrentOrder`): as soon as the DEM reaches t_n it sends
+the particle fields of t_n (the bodies' solid fraction and velocity at t_n, Ksl from the drag
 coefficients of the step just done), then reads the fluid's fields of t_n and advances, so
 the fluid and the DEM advance over [t_n, t_n+1] at once, on two cores, and the fluid finds
 its next message waiting instead of waiting for the mapping; it sees the particles one macro
 step late and Ksl two (first-order lags in the coupling interval). A checkpoint keeps the
 coefficients its step's message carries, so that a resumed run sends the same message. Both
-modes keep Newton's third law for what is sent, checkpoint at the same points and resume bit
-for bit. The fluid runs on one
-rank (``coupled.n_procs > 1``: a warning). Resolved
-mode (:mod:`coupling.physics.resolved_forces`) sends the unfloored solid fraction of the ``"exact"``
-map of the bodies grown by :data:`coupling.physics.resolved_forces.SURFACE_SHIFT` cells, their rigid
-velocity and ``Ksl = 0``; the force on a body is the solver's direct-forcing reaction
+orders keep Newton's third law for what is sent, checkpoint at the same points and resume bit
+for bit. The fluid runs on one rank (``coupled.n_procs > 1``: a warning). Resolved mode
+(:class:`coupling.runs.exchange_forces.ResolvedExchange`,
+:mod:`coupling.physics.resolved_forces`) sends the unfloored solid fraction of the ``"exact"``
+map of the bodies grown by :data:`coupling.physics.resolved_forces.SURFACE_SHIFT` cells, their
+rigid velocity and ``Ksl = 0``; the force on a body is the solver's direct-forcing reaction
 (``solidForcing``) gathered over it, plus the inside fluid's momentum change and buoyancy;
 the torque is the same integral of the lever arm times the forcing, plus the inside fluid's
 angular momentum change, and the rigid velocity sent includes the bodies' spin.
@@ -133,7 +140,6 @@ from coupling.physics.checks import (
 from coupling.physics.drag import CoupledFluidForces, momentum_exchange
 from coupling.physics.resolved_forces import ResolvedForces
 from coupling.physics.void_fraction import (
-    EpsFloorResult,
     UniformGrid,
     VoidFraction,
     apply_eps_floor,
@@ -145,7 +151,10 @@ from coupling.runs.checkpoint import (
     restore_simulation,
     save_checkpoint,
 )
-from coupling.runs.dem_driver import DemRun, RunInterrupted
+from coupling.runs.dem_driver import DemRun, RunInterrupted, write_frame
+from coupling.runs.exchange_forces import Received, ResolvedExchange, UnresolvedExchange
+from coupling.runs.exchange_order import ConcurrentOrder, SerialOrder
+from coupling.runs.loop import CheckpointSchedule, TimeLoop
 from coupling.runs.progress import Progress
 from coupling.runs.run_folder import RunFolder, RunFolderError
 from coupling.scene.budget import check_run
@@ -234,13 +243,6 @@ def coupling_loss(loop_s, dem_s, fluid_cpu_s, concurrent):
     return 1.0 - ideal / loop_s
 
 
-def _user(arr, body_id):
-    """Array in internal body order -> user order."""
-    out = np.empty_like(arr)
-    out[body_id] = arr
-    return out
-
-
 class CoupledRun:
     """A coupled CFD-DEM run of one scene (``fluid = "coupled"``).
 
@@ -296,7 +298,7 @@ class CoupledRun:
         self.dt_macro = self.cfg.fluid_dt * self.cfg.fluid_steps_per_macro
         self.n_sub = max(1, math.ceil(self.dt_macro / self.dem.dt * (1.0 - 1e-12)))
         self.dt = self.dt_macro / self.n_sub
-        self.dem.dt = self.dt
+        self.dem.use_step(self.dt)
         self.n_macro = max(1, round(scene.time.end / self.dt_macro))
         self.out_every = max(1, round(scene.time.output_interval / self.dt_macro))
         self.progress = Progress(scene.name, 0.0, self.n_macro * self.dt_macro)
@@ -316,6 +318,14 @@ class CoupledRun:
                 scene.gravity,
                 self.dt_macro,
             )
+        #: the fluid forces of the mode (:mod:`coupling.runs.exchange_forces`)
+        self.exchange_forces = (
+            ResolvedExchange(self.resolved)
+            if self.resolved is not None
+            else UnresolvedExchange(self.forces)
+        )
+        #: serial or concurrent (:mod:`coupling.runs.exchange_order`)
+        self.order = ConcurrentOrder() if self.cfg.concurrent else SerialOrder()
         self.timings = dict.fromkeys(TIMING_KEYS, 0.0)
         self.history = []
         self.findings = []
@@ -324,12 +334,9 @@ class CoupledRun:
         self.first_step = 0
         self._waited = 0.0
         self._map_cache = None  # ((sim, n_steps, n_bodies), CellMap, EpsFloorResult)
-        # concurrent mode: the macro step whose message went out at the end of the step
-        # before it, and the drag coefficients (user order) that message carried
-        self._sent_ahead = None
-        self._beta_sent = None
         self._last_checkpoint = None  # (macro step, time) of the newest checkpoint written
-        self._ck_index = 0
+        self._schedule = CheckpointSchedule(scene.run.checkpoint_interval, 0.0)
+        self._next_step = 0  # the macro step the time loop does next
         self._pending = None  # macro step whose checkpoint waits for the fluid's fields
         self._case_dir = self._scene_text = None
         #: bodies, steps, cells and memory (:func:`coupling.scene.budget.check_run`)
@@ -583,7 +590,7 @@ class CoupledRun:
                     f"{self.dt:.4g} s ({self.dem.dt_limit.describe()}); "
                     f"{self.n_macro} macro steps"
                 )
-                (bodies, spheres), report = self.dem._bodies()
+                (bodies, spheres), report = self.dem.bodies()
                 write_json_atomic(self.out / "packing.json", report)
                 sim = self.dem.simulation(bodies, spheres)
                 t0 = time.monotonic()
@@ -630,8 +637,7 @@ class CoupledRun:
                 f"{self.dt_macro} s"
             )
         self._prepare_fluid_restart(self.out / FLUID_DIR, n, str(meta["fluid_time"]))
-        if self.cfg.concurrent and "beta_sent" in meta:
-            self._beta_sent = np.asarray(meta["beta_sent"], dtype=np.float64)
+        self.order.resumed(meta)
         self._last_checkpoint = (n, sim.time)
         self._log(
             f"resuming from {path.name} at t = {sim.time:.6g} s (macro step {n}, fluid time "
@@ -702,24 +708,17 @@ class CoupledRun:
             "macro_step": n,
             "fluid_time": folder.name,
         }
-        if self.cfg.concurrent and self._beta_sent is not None:
-            # message n carries (or, after a stop, would carry) the coefficients of step n-1
-            meta["beta_sent"] = [float(b) for b in self._beta_sent]
+        meta.update(self.order.checkpoint_meta())
         save_checkpoint(sim, self.out, meta=meta)
         self._last_checkpoint = (n, sim.time)
-        interval = self.scene.run.checkpoint_interval
-        if interval > 0:
-            self._ck_index = math.floor(sim.time / interval + 1e-9)
+        self._schedule.taken(sim.time)
         self._log(
             f"checkpoint at t = {sim.time:.6g} s (macro step {n}, fluid time folder {folder.name})"
         )
 
     def _checkpoint_due(self, m):
         """True if a checkpoint falls on macro step ``m`` (an output frame)."""
-        interval = self.scene.run.checkpoint_interval
-        if interval <= 0:
-            return False
-        return math.floor(m * self.dt_macro / interval + 1e-9) > self._ck_index
+        return self._schedule.due(m * self.dt_macro)
 
     def _is_output(self, m):
         """True if macro step ``m``'s start is an output time (a frame, a fluid time folder)."""
@@ -763,9 +762,7 @@ class CoupledRun:
     def _run_loop(self, sim, vf, case_dir, scene_text, ends):
         h5 = self.out / "particles.h5"
         wall0 = time.monotonic()
-        interval = self.scene.run.checkpoint_interval
-        if interval > 0:
-            self._ck_index = math.floor(sim.time / interval + 1e-9)
+        self._schedule = CheckpointSchedule(self.scene.run.checkpoint_interval, sim.time)
         self.progress.restart(sim.time)
         with ParticleFileWriter(
             h5,
@@ -778,7 +775,7 @@ class CoupledRun:
             keep_until=sim.time if self.resume else None,
         ) as writer:
             if self.first_step == 0:
-                self._append(writer, sim)
+                write_frame(writer, sim)
             if self.first_step < self.n_macro:
                 cpu0 = _children_cpu()
                 self.solver = LongRunningSolver("demInterFoam", case_dir, append_log=self.resume)
@@ -791,29 +788,45 @@ class CoupledRun:
         self.progress.update(sim.time, self._progress_extra(), force=True)
         return h5
 
+    def _frame_steps(self):
+        """The macro steps of the output frames: 0, every ``out_every``-th and the last."""
+        return [m for m in range(self.n_macro + 1) if m == 0 or self._is_output(m)]
+
     def _steps(self, sim, vf, case_dir, ends, solver, writer, scene_text):
-        """The macro steps from :attr:`first_step` to the end, then the solver's stop."""
+        """The macro steps from :attr:`first_step` to the end, then the solver's stop.
+
+        On :class:`coupling.runs.loop.TimeLoop`: a frame's advance does the macro steps up to
+        the frame (each inside :meth:`_fluid_guard`: wait for the fluid's message, stop there
+        if a signal came and :attr:`order` allows it, else :meth:`_macro_step`, then a
+        progress line), then the callbacks of :meth:`frame_callbacks`; after the last frame
+        the solver gets "stop" and the final checkpoint is written.
+        """
         signals = self.dem.signals
         self._case_dir, self._scene_text = case_dir, scene_text
-        signals.armed = True
-        try:
-            for n in range(self.first_step, self.n_macro):
+        frames = self._frame_steps()
+        self._next_step = self.first_step
+
+        def advance(k):
+            while self._next_step < frames[k]:
+                n = self._next_step
                 with self._fluid_guard(n, ends, solver):
                     t = time.monotonic()
                     ends.incoming.wait_for_step(n, self.exchange_timeout, peer=solver)
                     self._waited = time.monotonic() - t
-                    if signals.signum is not None and self._sent_ahead != n:
-                        # (a message sent ahead is being worked on: stop one step later)
-                        self._interrupt(n, sim, vf, case_dir, ends, solver, scene_text)
+                    if signals.signum is not None and self.order.may_stop(n):
+                        return True
                     self._macro_step(n, sim, vf, ends, solver)
-                m = n + 1
-                if self._is_output(m):
-                    t = time.monotonic()
-                    self._append(writer, sim)
-                    self.timings["output_s"] += time.monotonic() - t
-                    if m < self.n_macro and self._checkpoint_due(m):
-                        self._pending = m
-                self.progress.update(sim.time, self._progress_extra())
+                self._next_step = n + 1
+                if self._next_step < frames[k]:  # (a frame's line follows its callbacks)
+                    self.progress.update(sim.time, self._progress_extra())
+            return False
+
+        def on_signal(k):
+            n = self._next_step
+            with self._fluid_guard(n, ends, solver):
+                self._interrupt(n, sim, vf, case_dir, ends, solver, scene_text)
+
+        def finish():
             end = self.n_macro
             with self._fluid_guard(end, ends, solver):
                 # the fluid reached the end (its time folder is written); its last message
@@ -821,10 +834,46 @@ class CoupledRun:
                 ends.incoming.wait_for_step(end, self.exchange_timeout, peer=solver)
                 self._stop_solver(end, ends, solver)
             ends.incoming.clear()
-            if self.scene.run.checkpoint_interval > 0 or signals.signum is not None:
+            if self._schedule.enabled or signals.signum is not None:
                 self._checkpoint(sim, end, case_dir, scene_text)
-        finally:
-            signals.armed = False
+
+        first = next(k for k, m in enumerate(frames) if m > self.first_step)
+        callbacks = self.frame_callbacks(sim, writer, frames)
+        TimeLoop(advance, callbacks, signals, on_signal, finish).run(first, len(frames) - 1)
+
+    def frame_callbacks(self, sim, writer, frames):
+        """The callbacks of each output frame (:class:`coupling.runs.loop.TimeLoop`), in order.
+
+        1. the frame goes into ``particles.h5`` (its time is ``output_s``);
+        2. a checkpoint due at the frame's macro step (not the last: that one follows the
+           solver's stop) is taken once the fluid's fields of that step arrived (the solver
+           writes its time folder before them: :meth:`_received`);
+        3. the progress line.
+
+        (Bodies that left the domain are handled in every macro step, by :attr:`order`.)
+
+        Parameters
+        ----------
+        sim : dem.simulation.Simulation
+        writer : dem.output.ParticleFileWriter
+        frames : list of int
+            The macro step of each frame (:meth:`_frame_steps`).
+        """
+
+        def output(frame):
+            t = time.monotonic()
+            write_frame(writer, sim)
+            self.timings["output_s"] += time.monotonic() - t
+
+        def checkpoint(frame):
+            m = frames[frame.index]
+            if m < self.n_macro and self._checkpoint_due(m):
+                self._pending = m
+
+        def progress(frame):
+            self.progress.update(sim.time, self._progress_extra())
+
+        return [output, checkpoint, progress]
 
     def _received(self, n, sim):
         """After the fluid fields of step ``n`` were read and checked: the checkpoint of
@@ -964,82 +1013,14 @@ class CoupledRun:
 
         t = clock()
         u = fields["U"]
-        volume = body_volumes(sim.bodies.diameter)
         cmap, floor = self._mapped(sim, vf)
-        eps = floor.eps
-        if self.cfg.mode == "resolved":
-            ids = sim.bodies.body_id
-            fmap, forced = self.resolved.forcing_map(vf, sim)
-            force = self.resolved.force(fmap, forced, volume, ids, fields)
-            lever = self.resolved.lever(vf, sim)
-            torque = self.resolved.torque(fmap, forced, lever, ids, fields)
-            sim.set_fluid_loads(
-                force=_user(force, ids), torque=_user(torque, ids), beta=np.zeros(sim.bodies.n)
-            )
-            beta_user = np.zeros(sim.bodies.n)
-            rec["resolved_force"] = [float(x) for x in force.sum(axis=0)]
-            rec["resolved_torque"] = [float(x) for x in torque.sum(axis=0)]
-        else:
-            loads = self.forces.apply(sim, cmap, u, fields["gradp"], fields["alpha.water"], eps)
-            beta_user = _user(loads["beta_drag"], sim.bodies.body_id)
+        beta_user, record = self.exchange_forces.apply(sim, Received(fields, vf, cmap, floor.eps))
+        rec.update(record)
         rec["mapping_s"] = clock() - t
-
-        if self.cfg.concurrent:
-            self._concurrent_step(n, rec, sim, vf, beta_user, u, ends, solver)
-        else:
-            t = clock()
-            resolved = self.cfg.mode == "resolved"
-            v_sum = np.zeros((sim.bodies.n, 3))
-            w_sum = np.zeros((sim.bodies.n, 3))
-            for _ in range(self.n_sub):
-                sim.step(1)
-                v_sum[sim.bodies.body_id] += sim.bodies.velocity
-                if resolved:  # the spin the forcing holds the fluid at
-                    w_sum[sim.bodies.body_id] += sim.bodies.omega_world()
-            rec["dem_s"] = clock() - t
-            ids = sim.bodies.body_id
-            v_mean = v_sum[ids] / self.n_sub
-            w_mean = w_sum[ids] / self.n_sub
-            beta = beta_user[ids]
-            keep = self.dem._check_domain(sim)  # run.stop_on_leave: the fluid mesh ends there
-            if keep is not None:  # bodies were removed: the per-body arrays follow
-                v_mean, w_mean, beta = v_mean[keep], w_mean[keep], beta[keep]
-            self._send(n, rec, sim, vf, beta, v_mean, u, ends, w_mean if resolved else None)
+        self.order.dem_step(self, n, rec, sim, vf, beta_user, u, ends, solver)
         for key in TIMING_KEYS[:-1]:
             self.timings[key] += rec[key]
         self.history.append(rec)
-
-    def _concurrent_step(self, n, rec, sim, vf, beta_user, u, ends, solver):
-        """The DEM part of a pipelined macro step (``coupled.concurrent``).
-
-        The particle fields of t_n+1 (the bodies' solid fraction and velocity there, Ksl from
-        this step's drag coefficients ``beta_user``, user order) go out as soon as the DEM
-        reaches t_n+1, before the fluid's fields of t_n+1 are read: the fluid finds its next
-        message waiting and never waits for the mapping. It sees the particles one macro step
-        late and Ksl two. Message n itself goes out here only when the step before did not
-        send it (the first step, a resumed run: from the coefficients in the checkpoint, or
-        after a step that stopped early); a pending SIGINT/SIGTERM or bodies removed from the
-        domain keep the next message back, so that the run can stop, or map again, at t_n+1.
-        """
-        clock = time.monotonic
-        if self._sent_ahead != n:
-            beta = beta_user if self._beta_sent is None else self._beta_sent
-            ids = sim.bodies.body_id
-            self._send(n, rec, sim, vf, beta[ids], sim.bodies.velocity.copy(), u, ends)
-        t = clock()
-        sim.step(self.n_sub)
-        rec["dem_s"] = clock() - t
-        keep = self.dem._check_domain(sim)  # run.stop_on_leave; the next step maps what is left
-        # (removed bodies renumber the rest: the next message then takes its own step's)
-        self._beta_sent = beta_user if keep is None else None
-        ahead = n + 1 < self.n_macro and keep is None and self.dem.signals.signum is None
-        if ahead:
-            t = clock()
-            ends.outgoing.wait_taken(n, self.exchange_timeout, peer=solver)
-            rec["fluid_wait_s"] += clock() - t
-            ids = sim.bodies.body_id
-            self._send(n + 1, rec, sim, vf, beta_user[ids], sim.bodies.velocity.copy(), u, ends)
-        self._sent_ahead = n + 1 if ahead else None
 
     def _mapped(self, sim, vf):
         """The cell map of ``sim``'s bodies as they are now and its floored solid fraction.
@@ -1058,7 +1039,7 @@ class CoupledRun:
         self._map_cache = (state, cmap, floor)
         return cmap, floor
 
-    def _send(self, n, rec, sim, vf, beta, velocity, u, ends, angular_velocity=None):
+    def send(self, n, rec, sim, vf, beta, velocity, u, ends, angular_velocity=None):
         """Map the bodies of ``sim`` and send exchange message ``n`` (alphaSolid, Us, Ksl).
 
         ``beta`` (B,) and ``velocity`` (B, 3) are per body in ``sim``'s order: the drag
@@ -1071,15 +1052,9 @@ class CoupledRun:
         t = clock()
         cmap, floor = self._mapped(sim, vf)
         ksl, us = momentum_exchange(cmap, beta, velocity, vf.grid.cell_volume)
-        if self.cfg.mode == "resolved":
-            # the forcing map's unfloored solid fraction and rigid velocity
-            fmap, forced = self.resolved.forcing_map(vf, sim)
-            lever = self.resolved.lever(vf, sim)
-            alpha, us = self.resolved.solid_fields(
-                fmap, forced, velocity, vf.grid.cell_volume, angular_velocity, lever
-            )
-            floor = EpsFloorResult(1.0 - alpha, alpha, 0.0, 0.0, 0)
-            self.resolved.sent(velocity, sim.bodies.body_id, angular_velocity)
+        floor, us = self.exchange_forces.solid_fields(
+            sim, vf, floor, us, velocity, angular_velocity
+        )
         rec["mapping_s"] += clock() - t
 
         t = clock()
@@ -1127,7 +1102,7 @@ class CoupledRun:
             "overhead_fraction": overhead,
             "exchange_and_wait_fraction": waiting,
             "coupling_loss": coupling_loss(
-                totals["loop_s"], totals["dem_s"], totals["fluid_cpu_s"], self.cfg.concurrent
+                totals["loop_s"], totals["dem_s"], totals["fluid_cpu_s"], self.order.overlapped
             ),
             "newton3_max_rel_error": max(n3) if n3 else 0.0,
             "checks": [
@@ -1142,15 +1117,3 @@ class CoupledRun:
             ],
             "steps": self.history,
         }
-
-    @staticmethod
-    def _append(writer, sim):
-        snap = sim.snapshot()
-        writer.append(
-            sim.time,
-            snap["position"],
-            snap["velocity"],
-            snap["quaternion"],
-            snap["angular_velocity"],
-            removed_at=sim.removed_at,
-        )

@@ -8,8 +8,11 @@ inputs as an earlier one on this machine is reused from the packing cache,
 :mod:`dem.packing_cache`, bit for bit), then advance the DEM to ``time.end`` (or until the
 deposit is at rest, ``time.until_rest``: :mod:`dem.rest`) writing ``particles.h5`` every
 ``time.output_interval`` (frame 0 = the start, when the gate is still in place), with
-progress and an ETA on stderr; ParaView files (``vtk/particles.pvd``) are written from the
-particle file at the end.
+progress and an ETA on stderr. The time loop is :class:`coupling.runs.loop.TimeLoop`, with
+the frame callbacks of :meth:`DemRun.frame_callbacks` (their order is documented there) and
+the fluid's loads behind :class:`coupling.runs.fluid_forces.FluidForces` (none or
+quiescent). ParaView files (``vtk/particles.pvd``) are written from the particle file at the
+end.
 
 Checkpoints (:mod:`coupling.runs.checkpoint`): with ``run.checkpoint_interval > 0`` the full DEM
 state is saved to ``checkpoint.npz`` after the first output frame at or past each multiple of
@@ -29,7 +32,6 @@ one's id, position and time: the particle file keeps all N bodies, with the remo
 left, the run stops with :class:`DomainLeft`.
 """
 
-import math
 import os
 import signal
 import time
@@ -43,6 +45,8 @@ from coupling.runs.checkpoint import (
     restore_simulation,
     save_checkpoint,
 )
+from coupling.runs.fluid_forces import advance_to, fluid_forces
+from coupling.runs.loop import CheckpointSchedule, TimeLoop
 from coupling.runs.progress import Progress
 from coupling.runs.run_folder import RunFolder, RunFolderError
 from coupling.runs.signals import StopSignals
@@ -84,9 +88,6 @@ class RunInterrupted(RuntimeError):
         self.exit_code = 128 + self.signum
 
 
-#: DEM steps between checks for a stop signal.
-QUIESCENT_EVERY = 10
-STEPS_PER_CHECK = 200
 #: Environment variable: the packing cache's folder, or "off" (:func:`packing_cache`).
 PACKING_CACHE_VARIABLE = "GRAVELFOAM_PACKING_CACHE"
 #: Removed bodies logged one per line at each check (the rest in one line).
@@ -160,7 +161,17 @@ class DemRun:
         self.resumed_quiet_since = None
 
     # ------------------------------------------------------------------ bodies
-    def _bodies(self):
+    def bodies(self):
+        """The bodies of the scene, as given (explicit) or packed (generated).
+
+        A rain packing with the same inputs as one in the packing cache is reused from it;
+        sets :attr:`n_bed_bodies` and ``timings["packing_s"]``.
+
+        Returns
+        -------
+        ((dem.state.BodyState, dem.state.SphereTable), dict)
+            The bodies and spheres, and the report that goes into ``packing.json``.
+        """
         s = self.scene
         p = s.particles
         if p.source == "explicit":
@@ -221,6 +232,13 @@ class DemRun:
             self.material.density,
             quaternion=packed["quaternion"],
         ), report
+
+    _bodies = bodies  # the name the tests use
+
+    def use_step(self, dt):
+        """Run with the DEM step ``dt`` (s) instead of the scene's: a coupled run divides its
+        macro step into whole DEM steps. The packing keeps the scene's step (:attr:`pack_dt`)."""
+        self.dt = float(dt)
 
     def file_attrs(self, scene_text, **extra):
         """Root attributes of ``particles.h5``: the scene's text, the DEM step (s), the units
@@ -287,11 +305,11 @@ class DemRun:
             else:
                 write_resolved_scene(s, self.out)
                 self.progress.message(f"DEM step {self.dt:.4g} s; {self.dt_limit.describe()}")
-                (bodies, spheres), report = self._bodies()
+                (bodies, spheres), report = self.bodies()
                 write_json_atomic(self.out / "packing.json", report)
                 sim = self.simulation(bodies, spheres)
                 next_frame = 0
-            fluid = self._fluid_model(sim)
+            fluid = fluid_forces(s)
             h5 = self.out / "particles.h5"
             t_wall = time.monotonic()
             self.progress.restart(sim.time)
@@ -306,7 +324,7 @@ class DemRun:
                 keep_until=sim.time if self.resume else None,
             ) as writer:
                 if next_frame == 0:
-                    self._append(writer, sim)
+                    write_frame(writer, sim)
                     next_frame = 1
                 self._time_loop(sim, fluid, writer, next_frame, scene_text)
             self.timings["dem_s"] = time.monotonic() - t_wall
@@ -330,7 +348,7 @@ class DemRun:
     def _message(self, text):
         (self.log or self.progress.message)(text)
 
-    def _check_domain(self, sim, policies=("stop", "remove")):
+    def check_domain(self, sim, policies=("stop", "remove")):
         """Apply ``run.stop_on_leave`` to bodies that left the domain.
 
         Parameters
@@ -389,42 +407,81 @@ class DemRun:
 
     def _time_loop(self, sim, fluid, writer, first_frame, scene_text):
         s = self.scene
-        interval = s.run.checkpoint_interval
         n_out = int(round(s.time.end / s.time.output_interval))
-        last_ck = math.floor(sim.time / interval + 1e-9) if interval > 0 else 0
-        # armed for the whole loop: a signal during output or a checkpoint is seen at the
-        # next frame's advance, never as a KeyboardInterrupt in the middle of a write
         watch = self.rest_watch(sim)
-        self.signals.armed = True
-        try:
-            for k in range(first_frame, n_out + 1):
-                t_next = min(k * s.time.output_interval, s.time.end)
-                stopped = self._advance(sim, t_next, fluid)  # a pending signal: one chunk
-                if stopped:
-                    self._checkpoint(sim, k, scene_text, watch)
-                    name = signal.Signals(self.signals.signum).name
-                    raise RunInterrupted(
-                        f"{name}: run stopped at t = {sim.time:.6g} s (step {sim.n_steps}); "
-                        f"checkpoint written, continue with --resume",
-                        self.signals.signum,
-                    )
-                self._check_domain(sim, ("remove",))  # removed bodies are NaN from this frame
-                self._append(writer, sim)
-                self._check_domain(sim, ("stop",))  # the frame that shows them out is kept
-                self.progress.update(
-                    sim.time, f"({sim.bodies.n} bodies, {sim.neighbours.n_builds} list builds)"
-                )
-                at_rest = watch is not None and watch.update(sim.time, sim.snapshot()["velocity"])
-                if interval > 0:
-                    n_ck = math.floor(sim.time / interval + 1e-9)
-                    if n_ck > last_ck or k == n_out or at_rest:
-                        self._checkpoint(sim, k + 1, scene_text, watch)
-                        last_ck = n_ck
-                if at_rest:
-                    self.stopped_at_rest = self.rest_message(watch, sim.time)
-                    break
-        finally:
-            self.signals.armed = False
+        schedule = CheckpointSchedule(s.run.checkpoint_interval, sim.time)
+
+        def advance(k):  # a pending signal: one chunk
+            return self._advance(sim, min(k * s.time.output_interval, s.time.end), fluid)
+
+        def on_signal(k):
+            self._checkpoint(sim, k, scene_text, watch)
+            name = signal.Signals(self.signals.signum).name
+            raise RunInterrupted(
+                f"{name}: run stopped at t = {sim.time:.6g} s (step {sim.n_steps}); "
+                f"checkpoint written, continue with --resume",
+                self.signals.signum,
+            )
+
+        callbacks = self.frame_callbacks(sim, writer, scene_text, watch, schedule)
+        TimeLoop(advance, callbacks, self.signals, on_signal).run(first_frame, n_out)
+
+    def frame_callbacks(self, sim, writer, scene_text, watch, schedule):
+        """The callbacks of each output frame (:class:`coupling.runs.loop.TimeLoop`), in order.
+
+        1. bodies out of the domain with ``run.stop_on_leave = "remove"`` are removed (NaN in
+           the particle file from this frame on);
+        2. the frame goes into ``particles.h5``;
+        3. bodies out of the domain with ``"stop"``: :class:`DomainLeft` (the frame that shows
+           them out is kept);
+        4. the progress line;
+        5. the rest watch (``time.until_rest``) looks at the frame's velocities;
+        6. a checkpoint when one is due (``schedule``), at the last frame, or at rest;
+        7. at rest: the run says so and the loop ends after this frame.
+
+        Parameters
+        ----------
+        sim : dem.simulation.Simulation
+        writer : dem.output.ParticleFileWriter
+        scene_text : str
+            The resolved scene (stored in each checkpoint).
+        watch : dem.rest.RestWatch or None
+        schedule : coupling.runs.loop.CheckpointSchedule
+
+        Returns
+        -------
+        list of callable
+            Each ``callback(frame)`` with a :class:`coupling.runs.loop.Frame`.
+        """
+
+        def remove_left(frame):
+            self.check_domain(sim, ("remove",))
+
+        def output(frame):
+            write_frame(writer, sim)
+
+        def stop_left(frame):
+            self.check_domain(sim, ("stop",))
+
+        def progress(frame):
+            self.progress.update(
+                sim.time, f"({sim.bodies.n} bodies, {sim.neighbours.n_builds} list builds)"
+            )
+
+        def rest(frame):
+            frame.at_rest = watch is not None and watch.update(sim.time, sim.snapshot()["velocity"])
+
+        def checkpoint(frame):
+            if schedule.enabled and (schedule.due(sim.time) or frame.last or frame.at_rest):
+                self._checkpoint(sim, frame.index + 1, scene_text, watch)
+                schedule.taken(sim.time)
+
+        def stop_at_rest(frame):
+            if frame.at_rest:
+                self.stopped_at_rest = self.rest_message(watch, sim.time)
+                frame.stop = True
+
+        return [remove_left, output, stop_left, progress, rest, checkpoint, stop_at_rest]
 
     def rest_watch(self, sim):
         """The :class:`dem.rest.RestWatch` of a ``time.until_rest`` run (None otherwise)."""
@@ -449,51 +506,22 @@ class DemRun:
         )
         return {"at_rest_since": watch.quiet_since, "stopped_at": t}
 
-    def _fluid_model(self, sim):
-        if self.scene.fluid != "quiescent":
-            return None
-        from coupling.physics.quiescent import QuiescentFluid
-
-        fp = self.scene.fluid_properties
-        # loads every QUIESCENT_EVERY DEM steps: a lag far below the particles' response time
-        return QuiescentFluid(
-            water_level=fp.water_level,
-            density=fp.density,
-            viscosity=fp.viscosity,
-            air_density=fp.air_density,
-            air_viscosity=fp.air_viscosity,
-            drag_law=fp.drag_law,
-            added_mass=fp.added_mass,
-            eps="local",
-            every=QUIESCENT_EVERY,
-        )
-
     def _advance(self, sim, t_next, fluid):
-        """Advance to ``t_next``; returns True if a stop signal came first."""
-        if fluid is None:
-            while True:
-                n = int(math.floor((t_next - sim.time) / sim.dt + 0.5))
-                if n <= 0:
-                    return False
-                sim.step(min(n, STEPS_PER_CHECK))
-                if self.signals.signum is not None:
-                    return True
-        while sim.time < t_next - 0.5 * sim.dt:
-            fluid.apply(sim)
-            n = max(1, min(fluid.every, int(round((t_next - sim.time) / sim.dt))))
-            sim.step(n)
-            if self.signals.signum is not None:
-                return True
-        return False
+        """Advance to ``t_next`` with ``fluid``'s loads; returns True if a stop signal came
+        first (:func:`coupling.runs.fluid_forces.advance_to`)."""
+        return advance_to(sim, fluid, t_next, self.signals)
 
-    @staticmethod
-    def _append(writer, sim):
-        snap = sim.snapshot()
-        writer.append(
-            sim.time,
-            snap["position"],
-            snap["velocity"],
-            snap["quaternion"],
-            snap["angular_velocity"],
-            removed_at=sim.removed_at,
-        )
+
+def write_frame(writer, sim):
+    """Append the bodies of ``sim`` as they are now to ``particles.h5`` (a
+    :class:`dem.output.ParticleFileWriter`): time, positions, velocities, orientations, spins
+    and the removal times."""
+    snap = sim.snapshot()
+    writer.append(
+        sim.time,
+        snap["position"],
+        snap["velocity"],
+        snap["quaternion"],
+        snap["angular_velocity"],
+        removed_at=sim.removed_at,
+    )
