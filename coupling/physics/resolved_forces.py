@@ -351,6 +351,30 @@ class ResolvedForces:
         self.last["torque_inertia"] = _to_user(inertia, ids)
         return forcing + inertia
 
+    def history_state(self):
+        """What the next forces depend on besides the fields: the rigid velocities (and spins)
+        sent one and two exchanges ago, user order, as plain lists (a checkpoint's meta).
+
+        Returns
+        -------
+        dict
+            ``{"targets": [(B, 3), (B, 3)], "spins": ...}`` as nested lists; entries that
+            were never set are absent.
+        """
+        out = {}
+        if self._targets is not None:
+            out["targets"] = [a.tolist() for a in self._targets]
+        if self._spins is not None:
+            out["spins"] = [a.tolist() for a in self._spins]
+        return out
+
+    def restore_history(self, state):
+        """Take back :meth:`history_state` (a resumed run goes on as the straight one)."""
+        if "targets" in state:
+            self._targets = [np.asarray(a, dtype=np.float64) for a in state["targets"]]
+        if "spins" in state:
+            self._spins = [np.asarray(a, dtype=np.float64) for a in state["spins"]]
+
     def sent(self, velocity, body_id, angular_velocity=None):
         """Record the body velocities (and angular velocities) sent this macro step, in
         internal order."""

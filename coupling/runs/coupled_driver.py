@@ -638,6 +638,7 @@ class CoupledRun:
             )
         self._prepare_fluid_restart(self.out / FLUID_DIR, n, str(meta["fluid_time"]))
         self.order.resumed(meta)
+        self.exchange_forces.resumed(meta)
         self._last_checkpoint = (n, sim.time)
         self._log(
             f"resuming from {path.name} at t = {sim.time:.6g} s (macro step {n}, fluid time "
@@ -709,6 +710,7 @@ class CoupledRun:
             "fluid_time": folder.name,
         }
         meta.update(self.order.checkpoint_meta())
+        meta.update(self.exchange_forces.checkpoint_meta())
         save_checkpoint(sim, self.out, meta=meta)
         self._last_checkpoint = (n, sim.time)
         self._schedule.taken(sim.time)

@@ -70,6 +70,13 @@ class UnresolvedExchange:
     def __init__(self, forces):
         self.forces = forces
 
+    def checkpoint_meta(self):
+        """Nothing: the drag of a macro step depends on that step's fields and state only."""
+        return {}
+
+    def resumed(self, meta):
+        """Nothing to take back (:meth:`checkpoint_meta`)."""
+
     def apply(self, sim, received):
         """Set the loads of the macro step on ``sim``.
 
@@ -106,6 +113,15 @@ class ResolvedExchange:
 
     def __init__(self, resolved):
         self.resolved = resolved
+
+    def checkpoint_meta(self):
+        """The forcing's history (the velocities sent one and two exchanges ago): without it a
+        resumed run's first forces differ from the straight run's."""
+        return {"resolved_history": self.resolved.history_state()}
+
+    def resumed(self, meta):
+        """Take the forcing's history from a checkpoint's meta (if it has one)."""
+        self.resolved.restore_history(meta.get("resolved_history", {}))
 
     def apply(self, sim, received):
         """Set the force and torque of the macro step on ``sim`` (no drag coefficient).

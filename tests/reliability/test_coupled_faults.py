@@ -384,3 +384,43 @@ def test_remove_on_leave_keeps_the_void_fraction_of_the_bodies_in_the_domain(
     assert sent[len(sent) - 1] == pytest.approx(2 * v, rel=1e-6)
     summary = json.loads((out / "timings.json").read_text())
     assert summary["newton3_max_rel_error"] < 1e-6
+
+
+def test_a_resumed_resolved_run_is_the_straight_run(tmp_path, solver_built):
+    """Resolved mode keeps the rigid velocities sent one and two exchanges ago; the checkpoint
+    carries them (before, the resumed run's positions were off by 5.5e-6 m 0.02 s later)."""
+    import coupling.runs.coupled_driver as drv
+    from coupling.runs.dem_driver import RunInterrupted
+    from coupling.scene.schema import scene_from_dict
+
+    path = ROOT / "scenes" / "examples" / "resolved_settling_sphere.toml"
+    data = tomllib.loads(path.read_text())
+    data["domain"]["upper"] = [0.04, 0.04, 0.06]
+    data["particles"]["bodies"] = [{"position": [0.02, 0.02, 0.045], "diameter": 0.01}]
+    data["time"].update(end=0.06, output_interval=0.02)
+    data["fluid_properties"].update(water_level=0.06)
+    data["coupled"].update(cell_size=0.0025)
+    data["run"] = {"checkpoint_interval": 0.02}
+    scene = scene_from_dict(data, path)
+    drv.CoupledRun(scene, tmp_path / "straight", vtk=False).run()
+    real = drv.CoupledRun._macro_step
+
+    def ctrl_c(self, n, *args):
+        if n == 10:
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(self, n, *args)
+
+    drv.CoupledRun._macro_step = ctrl_c
+    try:
+        with pytest.raises(RunInterrupted):
+            drv.CoupledRun(scene, tmp_path / "resumed", vtk=False).run()
+    finally:
+        drv.CoupledRun._macro_step = real
+    meta = load_checkpoint(tmp_path / "resumed" / CHECKPOINT)["meta"]
+    assert len(meta["resolved_history"]["targets"]) == 2
+    drv.CoupledRun(scene, tmp_path / "resumed", vtk=False, resume=True).run()
+    a = read_particle_file(tmp_path / "straight" / "particles.h5")
+    b = read_particle_file(tmp_path / "resumed" / "particles.h5")
+    assert np.array_equal(a.time, b.time)
+    assert np.array_equal(a.position, b.position), np.abs(a.position - b.position).max()
+    assert np.array_equal(a.velocity, b.velocity)
