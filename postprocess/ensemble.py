@@ -11,7 +11,8 @@ post-processes each run; this module reads their ``results/metrics.json`` and wr
   window family (:data:`postprocess.surface.FIT_WINDOWS`), next to the realisation spread;
 * two scenes (spheres and gravel): the difference of the means with
   ``SE = sqrt(SE_a^2 + SE_b^2)`` (the packings are independent) and its 95 % interval
-  (Welch-Satterthwaite degrees of freedom);
+  (Welch-Satterthwaite degrees of freedom), and the ratio of their tan(phi) means (the
+  paper's 1.5) with its delta-method SE and a t interval (the smaller n - 1 degrees of freedom);
 * the paper's value where the comparison is like for like (tan(phi) for any block, the
   paper says it does not change with the block; the runout for the paper's 2 m block, its 1 m
   block or its movable bed, matched to the run's block; time to rest and surface d_m only for a
@@ -184,7 +185,19 @@ def ensemble(members, reference=None):
             d["beyond_uncertainty"] = bool(abs(d["diff"]) > d["ci95"]) if d["ci95"] > 0 else None
             diff[key] = d
         out["difference"] = diff
+        out["tan_ratio"] = _ratio(a["metrics"]["tan_repose"], b["metrics"]["tan_repose"], 1.5)
     return out
+
+
+def _ratio(a, b, paper):
+    """b / a of two summaries' means with its delta-method SE and a 95 % interval (Student's t
+    with the smaller ensemble's n - 1 degrees of freedom: conservative)."""
+    r = b["mean"] / a["mean"] if a["mean"] else float("nan")
+    if a["n"] < 2 or b["n"] < 2:
+        return {"ratio": r, "se": float("nan"), "ci95": float("nan"), "beyond_uncertainty": None}
+    se = abs(r) * math.sqrt((a["se"] / a["mean"]) ** 2 + (b["se"] / b["mean"]) ** 2)
+    ci = float(stats.t.ppf(0.975, min(a["n"], b["n"]) - 1) * se)
+    return {"ratio": r, "se": se, "ci95": ci, "beyond_uncertainty": bool(abs(r - paper) > ci)}
 
 
 def _fmt(v, digits=3):
@@ -252,11 +265,13 @@ def _markdown(summary, root):
         tb = summary["scenes"][b]["metrics"]["tan_repose"]["values"]
         ratios = [y / x for x, y in zip(ta, tb, strict=False) if x and y]
         if ratios:
+            r = summary["tan_ratio"]
             lines += [
                 "",
-                f"tan(phi) ratio {b}/{a} per seed offset: "
-                + ", ".join(_fmt(r) for r in ratios)
-                + f" (mean {_fmt(float(np.mean(ratios)))}; the paper: 1.5)",
+                f"tan(phi) ratio {b}/{a}: {_fmt(r['ratio'])} +- {_fmt(r['ci95'], 2)} (ratio of "
+                f"the means, SE {_fmt(r['se'], 2)} by the delta method; the paper: 1.5, "
+                f"{'beyond' if r['beyond_uncertainty'] else 'within'} the interval); per seed "
+                "offset: " + ", ".join(_fmt(x) for x in ratios),
             ]
     return "\n".join(lines) + "\n"
 

@@ -75,6 +75,12 @@ def test_paper_comparisons_are_like_for_like_and_tested_against_the_interval(tmp
     assert d["se"] == pytest.approx(math.sqrt(2 * (0.01 / math.sqrt(3)) ** 2))
     assert d["beyond_uncertainty"] is True
     assert out["difference"]["runout_tip"]["beyond_uncertainty"] is True
+    r = out["tan_ratio"]
+    assert r["ratio"] == pytest.approx(0.46 / 0.31)
+    rel = math.hypot(0.01 / math.sqrt(3) / 0.31, 0.01 / math.sqrt(3) / 0.46)
+    assert r["se"] == pytest.approx(0.46 / 0.31 * rel)
+    assert r["ci95"] == pytest.approx(4.302653 * r["se"], rel=1e-6)  # t(0.975, 2)
+    assert r["beyond_uncertainty"] is False  # 1.484 +- 0.08 holds 1.5
 
 
 def test_a_two_metre_block_on_a_movable_bed_uses_the_papers_movable_bed(tmp_path):
