@@ -19,7 +19,15 @@ Closed forms (Ergun; U_s superficial, eps bed fluid fraction):
 giving U_mf = 15.1 mm/s (Re_mf = 15). Checks:
 
 * fixed bed (U_s = 0.3, 0.6, 0.9 U_mf): the p_rgh gradient in the bed core (cells more
-  than 2 cells from either bed face) is Ergun's within 5 % (measured: 0.1 %);
+  than 2 cells from either bed face) is Ergun's within 5 % (measured: 0.1 %), and so is the
+  drop across the whole bed, from the clear cell below it to the clear cell above it (both
+  faces included);
+* faces (issue 17): a bed of 16 layers (4 cells) has the same whole-bed drop within 5 % at
+  the three velocities, and at 0.6 U_mf within 1 % whatever the fluid time step
+  (1e-3 / 1e-4 / 1e-5 s, one 1 ms coupling interval). demInterFoam lost about one bed
+  cell's drop at the two faces before it treated the drag as the series resistance of the
+  half cells (foamcase_templates/solver/demInterFoam/faceDrag.H): -8.3 / -8.9 / -9.8 %
+  at the three velocities, -12.4 / -7.0 / -3.4 % at the three time steps;
 * minimum fluidisation: the quadratic ``a U + b U^2`` fitted to the three measured core
   gradients reaches the buoyant bed weight per volume at U_mf within 10 % of Ergun's;
 * fluidised (U_s = 1.4 and 1.8 U_mf): the bed lifts off its floor, and the p_rgh drop across
@@ -27,7 +35,9 @@ giving U_mf = 15.1 mm/s (Re_mf = 15). Checks:
   N (rho_s - rho) V_p g / A = 246.6 Pa, within 10 % (it plateaus: the fixed bed's Ergun drop
   would be 1.5-2.2 times that).
 
-Measured (2 shared cores): core gradient / Ergun 1.014, 1.012, 0.993 at 0.3, 0.6, 0.9 U_mf;
+Measured (2 shared cores): core gradient / Ergun 1.014, 1.012, 0.993 at 0.3, 0.6, 0.9 U_mf
+(whole-bed drop 1.012, 1.010, 0.992, before the face fix 0.973, 0.966, 0.945; 16 layers:
+0.997, 0.998, 0.997, and 0.997, 0.999, 1.000 at dt 1e-3, 1e-4, 1e-5 s);
 fitted U_mf 15.28 mm/s against Ergun's 15.15 (+0.9 %; Wen-Yu's correlation: 7.97 mm/s, for
 its implied eps_mf ~ 0.42); fluidised drop / weight 1.015 and 0.986. Wall 2-3 s per fixed
 run, 8 s per fluidised run (plus the first run's JIT compile).
@@ -124,14 +134,14 @@ def wen_yu_minimum_fluidisation():
     return (math.sqrt(33.7**2 + 0.0408 * ar) - 33.7) * MU / (RHO * D)
 
 
-def bed_scene(end):
-    """The lattice bed scene, ``end`` s long."""
+def bed_scene(end, n_layers=N_LAYERS, fluid_dt=2.5e-4, steps_per_macro=1):
+    """The lattice bed scene, ``end`` s long, ``n_layers`` layers high, fluid step ``fluid_dt``."""
     bodies = [
         {
             "position": [(i + 0.5) * LATTICE, (j + 0.5) * LATTICE, FLOOR + (k + 0.5) * LATTICE],
             "diameter": D,
         }
-        for k in range(N_LAYERS)
+        for k in range(n_layers)
         for j in range(N_SIDE)
         for i in range(N_SIDE)
     ]
@@ -167,8 +177,8 @@ def bed_scene(end):
         "coupled": {
             "mode": "unresolved",
             "cell_size": CELL,
-            "fluid_dt": 2.5e-4,
-            "fluid_steps_per_macro": 1,
+            "fluid_dt": fluid_dt,
+            "fluid_steps_per_macro": steps_per_macro,
             "free_surface": False,
             "void_fraction": "divided",
             "eps_min": 0.3,
@@ -181,17 +191,39 @@ def bed_scene(end):
 FIXED_FRACTIONS = (0.3, 0.6, 0.9)
 FLUIDISED_FRACTIONS = (1.4, 1.8)
 CORE_CELLS = slice(4, 8)  # bed cells k = 2..9; the core is 2 cells from either face
+SHORT_LAYERS = 16  # the face test's bed: 16 d high, 4 cells
+#: Fluid time steps of the face test and fluid steps per macro step (1 ms each).
+DT_SERIES = ((1e-3, 1), (1e-4, 10), (1e-5, 100))
+DT_FRACTION = 0.6
 
 
-def run_bed(root, u_s, end, average_from):
+def run_bed(root, u_s, end, average_from, n_layers=N_LAYERS, fluid_dt=2.5e-4, steps_per_macro=1):
     """Run the bed at ``u_s`` (m/s) and return its time-averaged pressures.
+
+    Parameters
+    ----------
+    root : pathlib.Path
+        Folder for the run.
+    u_s : float
+        Superficial inlet velocity, m s^-1.
+    end, average_from : float
+        Run length and start of the averaging, s.
+    n_layers : int
+        Lattice layers of the bed (``N_LAYERS``: the core is ``CORE_CELLS``; otherwise the
+        bed cells more than one cell from either face).
+    fluid_dt : float
+        Fluid time step, s.
+    steps_per_macro : int
+        Fluid steps per coupling interval.
 
     Returns
     -------
     dict
         ``core_gradient`` (Pa/m, the slope of p_rgh over the core cells), ``drop`` (Pa,
-        p_rgh of the bottom cell minus the top cell), both averaged over the macro steps
-        from ``average_from`` s on; ``lift`` (m, the bed's mean rise), ``wall_s``.
+        p_rgh of the bottom cell minus the top cell), ``bed_drop`` (Pa, p_rgh of the clear
+        cell below the bed minus the clear cell above it: the whole bed with both faces),
+        all averaged over the macro steps from ``average_from`` s on; ``lift`` (m, the
+        bed's mean rise), ``wall_s``.
     """
     from coupling.foam.exchange import ExchangeChannel
     from dem.output import read_particle_file
@@ -209,15 +241,21 @@ def run_bed(root, u_s, end, average_from):
     t0 = time.monotonic()
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(ExchangeChannel, "read_step", read_step)
-        run = ColumnRun(bed_scene(end), root / f"u{u_s:.5f}", inlet_velocity=u_s, vtk=False)
+        scene = bed_scene(end, n_layers, fluid_dt, steps_per_macro)
+        out = root / f"u{u_s:.5f}_n{n_layers}_dt{fluid_dt:g}"
+        run = ColumnRun(scene, out, inlet_velocity=u_s, vtk=False)
         h5 = run.run()
     wall = time.monotonic() - t0
     mean = np.mean(p_rgh, axis=0)
-    slope = np.polyfit(z[CORE_CELLS], mean[CORE_CELLS], 1)[0]
+    below = round(FLOOR / CELL) - 1  # the clear cells next to the bed faces
+    above = below + 1 + math.ceil(n_layers * LATTICE / CELL - 1e-9)
+    core = CORE_CELLS if n_layers == N_LAYERS else slice(below + 2, above - 1)
+    slope = np.polyfit(z[core], mean[core], 1)[0]
     zb = read_particle_file(h5).position[:, :, 2].mean(axis=1)
     return {
         "core_gradient": -float(slope),
         "drop": float(mean[0] - mean[-1]),
+        "bed_drop": float(mean[below] - mean[above]),
         "lift": float(zb[-1] - zb[0]),
         "wall_s": wall,
         "n_samples": len(p_rgh),
@@ -246,14 +284,61 @@ def test_closed_forms():
     assert wen_yu_minimum_fluidisation() == pytest.approx(0.00797, rel=1e-3)
 
 
+@pytest.fixture(scope="module")
+def short_bed_runs(solver_built, tmp_path_factory):
+    """The 16-layer bed: {("u", fraction of U_mf): result} and {("dt", fluid dt): result}."""
+    root = tmp_path_factory.mktemp("packed_bed_faces")
+    u_mf = ergun_minimum_fluidisation()
+    out = {}
+    for f in FIXED_FRACTIONS:
+        out["u", f] = run_bed(root, f * u_mf, end=0.03, average_from=0.015, n_layers=SHORT_LAYERS)
+    for dt, steps in DT_SERIES:
+        out["dt", dt] = run_bed(
+            root,
+            DT_FRACTION * u_mf,
+            end=0.03,
+            average_from=0.015,
+            n_layers=SHORT_LAYERS,
+            fluid_dt=dt,
+            steps_per_macro=steps,
+        )
+    return out
+
+
 @pytest.mark.openfoam
 @pytest.mark.parametrize("fraction", FIXED_FRACTIONS)
 def test_fixed_bed_gradient_matches_ergun(bed_runs, fraction):
-    """Below U_mf the bed stays put and its core pressure gradient is Ergun's within 5 %."""
+    """Below U_mf the bed stays put; its core gradient and whole-bed drop are Ergun's (5 %)."""
     res = bed_runs[fraction]
     u_s = fraction * ergun_minimum_fluidisation()
     assert abs(res["lift"]) < 0.05 * LATTICE
     assert res["core_gradient"] == pytest.approx(ergun_gradient(u_s), rel=0.05)
+    expected = ergun_gradient(u_s) * N_LAYERS * LATTICE
+    assert res["bed_drop"] == pytest.approx(expected, rel=0.05)
+
+
+@pytest.mark.openfoam
+@pytest.mark.parametrize("fraction", FIXED_FRACTIONS)
+def test_short_bed_drop_includes_its_faces(short_bed_runs, fraction):
+    """A bed only 4 cells high: the drop across it, both faces included, is Ergun's (5 %).
+
+    Its two faces are half the bed: losing the drop of a half cell at each face (the old
+    interpolated face 1/A) would show here as -25 %.
+    """
+    res = short_bed_runs["u", fraction]
+    u_s = fraction * ergun_minimum_fluidisation()
+    assert abs(res["lift"]) < 0.05 * LATTICE
+    expected = ergun_gradient(u_s) * SHORT_LAYERS * LATTICE
+    assert res["bed_drop"] == pytest.approx(expected, rel=0.05)
+
+
+@pytest.mark.openfoam
+def test_short_bed_drop_is_independent_of_the_fluid_time_step(short_bed_runs):
+    """dt = 1e-3, 1e-4, 1e-5 s: the steady whole-bed drop agrees within 1 % (and is Ergun's)."""
+    drops = np.array([short_bed_runs["dt", dt]["bed_drop"] for dt, _ in DT_SERIES])
+    expected = ergun_gradient(DT_FRACTION * ergun_minimum_fluidisation()) * SHORT_LAYERS * LATTICE
+    assert drops.max() / drops.min() - 1.0 < 0.01, drops
+    np.testing.assert_allclose(drops, expected, rtol=0.05)
 
 
 @pytest.mark.openfoam

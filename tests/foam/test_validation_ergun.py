@@ -8,8 +8,10 @@ Ergun's equation
     dp / L = 150 mu (1 - eps)^2 / (eps^3 d^2) U_s + 1.75 rho (1 - eps) / (eps^3 d) U_s^2
 
 within 3 % for particle Reynolds numbers Re = rho U_s d / mu from 0.1 (viscous) to 100
-(inertial), on a 0.0025 m grid (80 cells across the block; the error is a first-order
-block-edge effect, about 0.2 cell per face).
+(inertial), on a 0.0025 m grid (80 cells across the block). The block faces cost nothing:
+demInterFoam treats the drag on a face as the series resistance of its two half cells
+(measured error 0.003-0.03 %, the same on a grid twice as coarse; it was a first-order
+block-edge effect of about 0.2 cell per face before, 1 % here).
 
 Ksl per unit volume, derived from the solver source (foamcase_templates/solver/demInterFoam,
 UEqn.H and pEqn.H, model A): demInterFoam solves, per unit cell volume,
@@ -231,12 +233,11 @@ def test_interstitial_velocity_in_block_core(columns):
         np.testing.assert_allclose(res.U[core, 2], u_s / EPS, rtol=1e-3)
 
 
-def test_block_edge_error_is_first_order(tmp_path, columns):
-    """The deficit against Ergun comes from the two block faces: it halves with the cell size.
+def test_block_faces_cost_no_pressure_drop(tmp_path, columns):
+    """On a grid twice as coarse the drop is as exact: no block-face error is left.
 
-    Measured deficits at Re 0.1 / 100: 4.2 % / 4.6 % (dz = 0.01 m), 2.1 % / 2.2 % (0.005 m),
-    1.0 % / 1.1 % (0.0025 m): the consistent Ksl converges to Ergun, while a wrong eps factor
-    would leave a 40 % or 67 % error on every grid.
+    Measured at Re 100: -0.024 % (dz = 0.0025 m) and -0.029 % (0.005 m); with the face 1/A
+    interpolated linearly across the jump in Ksl it was -1.1 % and -2.2 % (first order).
     """
     reynolds = REYNOLDS[-1]
     u_s = reynolds * MU / (RHO * D)
@@ -245,5 +246,5 @@ def test_block_edge_error_is_first_order(tmp_path, columns):
     coarse_res = run_column(tmp_path, reynolds, cell=2 * CELL)
     fine = block_pressure_drop(fine_res.centres, fine_res.p_rgh) / expected - 1.0
     coarse = block_pressure_drop(coarse_res.centres, coarse_res.p_rgh) / expected - 1.0
-    assert coarse < fine < 0.0
-    assert coarse / fine == pytest.approx(2.0, rel=0.15)
+    assert abs(fine) < 0.003
+    assert abs(coarse) < 0.003

@@ -75,20 +75,89 @@ if (fractionForcing)
 
 fvOptions.constrain(UEqn);
 
-// Face flux of the explicit exchange force, scaled by 1/A (zero when uncoupled)
+// Face coefficients of the pressure equation and the face flux of the explicit exchange
+// force K Us scaled by the face 1/A (zero when uncoupled).
+//   resolved: rAU_f = interpolate(1/A), the force flux flux(K Us/A) (eps = 1 there);
+//   unresolved (faceDrag, see faceDrag.H): the drag enters the faces as the series
+//     resistance of the two half cells, rAU_f = 1/(1/interpolate(1/A0) + eps_f^2 R_f) with
+//     A0 = A - K the diagonal without the drag, R = K/eps^2 and R_f = reverseLinear(R), and
+//     the force flux is eps_f^2 reverseLinear(K Us/eps^2) rAU_f; the cells take the face
+//     force that balances the drag in the shares of their half cells (faceDrag.H).
+//     Without drag (K = 0) every one of these is the resolved-mode expression.
 tmp<volScalarField> trAUc;
+tmp<volScalarField> trAU0;
 tmp<surfaceScalarField> trAUcf;
 tmp<surfaceScalarField> tphicForces;
+tmp<surfaceScalarField> tdragf;
+tmp<surfaceScalarField> tshareOwn;
+tmp<surfaceScalarField> tshareNei;
 if (coupled)
 {
-    trAUc = 1.0/UEqn.A();
-    trAUcf = fvc::interpolate(trAUc());
-    tphicForces = fvc::flux(trAUc()*tKimp()*Us);
+    const volScalarField AU(UEqn.A());
+    trAUc = 1.0/AU;
+    if (faceDrag)
+    {
+        trAU0 = 1.0/(AU - tKimp());
+        const surfaceScalarField rAU0f(fvc::interpolate(trAU0()));
+        const surfaceScalarField eps2f(sqr(alphacf));
+        const volScalarField resistance("resistance", tKimp()/sqr(alphac));
+        const surfaceScalarField resistancef
+        (
+            reverseLinear<scalar>(mesh).interpolate(resistance)
+        );
+        trAUcf = rAU0f/(1.0 + eps2f*resistancef*rAU0f);
+        tphicForces =
+            eps2f
+           *(reverseLinear<vector>(mesh).interpolate(tKimp()*Us/sqr(alphac)) & mesh.Sf())
+           *trAUcf();
+
+        tdragf = new surfaceScalarField("dragf", eps2f*resistancef);
+        tshareOwn = new surfaceScalarField
+        (
+            IOobject("shareOwn", runTime.timeName(), mesh),
+            mesh,
+            dimensionedScalar("one", dimless, 1.0)
+        );
+        tshareNei = new surfaceScalarField
+        (
+            IOobject("shareNei", runTime.timeName(), mesh),
+            mesh,
+            dimensionedScalar("one", dimless, 1.0)
+        );
+        halfCellShares(resistance, resistancef, tshareOwn.ref(), tshareNei.ref());
+    }
+    else
+    {
+        trAUcf = fvc::interpolate(trAUc());
+        tphicForces = fvc::flux(trAUc()*tKimp()*Us);
+    }
 }
 
 if (pimple.momentumPredictor())
 {
-    if (coupled)
+    if (faceDrag)
+    {
+        solve
+        (
+            UEqn
+         ==
+            faceForceReconstruct
+            (
+                alphacf*(
+                    mixture.surfaceTensionForce()
+                  - ghf*fvc::snGrad(rho)
+                  - fvc::snGrad(p_rgh)
+                )*mesh.magSf(),
+                tdragf()*phi - tphicForces()/trAUcf(),
+                alphacf,
+                alphac,
+                tshareOwn(),
+                tshareNei()
+            )
+          + tKimp()*Us
+        );
+    }
+    else if (coupled)
     {
         solve
         (

@@ -47,6 +47,20 @@ if (resolvedForcing != "fraction" && resolvedForcing != "penalty")
         << exit(FatalIOError);
 }
 const bool fractionForcing = resolved && resolvedForcing == "fraction";
+// Unresolved coupling: face momentum balance with the bed's series resistance on the faces
+// (UEqn.H, pEqn.H); its ddt correction is written for the Euler scheme
+const bool faceDrag = coupled && !resolved;
+if (faceDrag)
+{
+    const word ddtName("ddt(alphacRho,U)");
+    const word scheme(mesh.ddtScheme(ddtName));
+    if (scheme != fv::EulerDdtScheme<vector>::typeName)
+    {
+        FatalErrorInFunction
+            << "unresolved coupling needs the Euler scheme for " << ddtName << ", not "
+            << scheme << exit(FatalError);
+    }
+}
 const scalar forcingRatioMax =
     couplingProperties.lookupOrDefault<scalar>("forcingRatioMax", 1000);
 const scalar exchangeTimeout =

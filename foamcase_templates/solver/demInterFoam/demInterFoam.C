@@ -16,7 +16,10 @@ Description
     the macro step, from its value at the start to the one the DEM sent for the end), ddt(eps) + div(eps phi) = 0, and momentum (CFDEM model A, in
     the flux form of MPPICInterFoam: pressure, buoyancy and surface tension
     act on eps), with the semi-implicit exchange -K U + K Us whose explicit
-    part enters through face fluxes (no checkerboarding).  alpha.water is
+    part enters through face fluxes (no checkerboarding); in unresolved mode
+    the faces carry the drag as the series resistance of their two half cells,
+    so a bed's faces cost the drop of their half cells whatever the time step
+    (faceDrag.H).  alpha.water is
     advected by the interstitial velocity (VoF MULES with the dilatation
     term alpha*div(phi)); with a uniform eps every eps cancels and the
     solution is interFoam's.  "resolved on" sets eps = 1, drives the fluid inside the
@@ -49,8 +52,13 @@ Description
 #include "CorrectPhi.H"
 #include "fvcSmooth.H"
 #include "zeroGradientFvPatchFields.H"
+#include "reverseLinear.H"
+#include "cyclicAMIFvPatch.H"
+#include "fixedFluxExtrapolatedPressureFvPatchScalarField.H"
+#include "extrapolatedCalculatedFvPatchFields.H"
 
 #include "demExchange.H"
+#include "faceDrag.H"
 
 // * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * * //
 
