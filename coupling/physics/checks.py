@@ -48,6 +48,43 @@ not the ones around it, and the solid fraction the fluid receives jumps by a who
 volume between cells in one interval (an ``O(alpha_s / dt_m)`` source in continuity). Above
 0.5 it is a warning. Size ratios outside the ranges above are warnings (the model is
 inaccurate there, not unstable).
+
+Resolved mode: the lagged fluid force
+-------------------------------------
+Resolved coupling has no implicit drag: the whole fluid force on a body at ``t_n`` is the
+fluid's answer to the rigid velocities sent before (:mod:`coupling.physics.resolved_forces`),
+held over the next macro step. The fluid advances one backward-Euler step of ``dt_m`` per
+macro step, so its force on a body whose velocity history is ``v̄`` is, in z-transform, the
+Laplace-domain force of a sphere in unsteady Stokes flow (steady drag, Basset history term,
+added mass) at ``s = (1 - 1/z) / dt_m``, one macro step late::
+
+    dt_m F / m_s = -(a + b w + m w^2) v̄ / z,   w = sqrt(1 - 1/z)
+    a = dt_m / tau_p,  b = 9 (rho_f / rho_s) sqrt(nu dt_m) / d,  m = C_a rho_f / rho_s
+
+(``tau_p`` the Re- and wall-corrected response time, ``C_a = 1/2``). The DEM integrates
+``m_s dV/dt = F`` over the step and sends the mean of its sub-steps' velocities,
+``v̄_n = (1 - theta) V_n + theta V_{n+1}``, ``theta = (n_sub + 1) / (2 n_sub)``. With
+``z = 1 / (1 - w^2)`` the characteristic equation is the polynomial ::
+
+    w^2 + (1 - w^2) (1 - (1 - theta) w^2) (a + b w + m w^2) = 0
+
+whose roots with ``Re w >= 0`` (the principal branch) give the modes; the largest ``|z|`` is
+the growth factor ``|G|`` per macro step (:func:`resolved_feedback_amplification`). It grows
+with ``dt_m`` (the explicit drag ``a`` and the history term ``b``, which for a long step is the
+fluid entrained by the boundary layer ``sqrt(nu dt_m)``) and with ``rho_f / rho_s``; the
+unstable mode oscillates with a period of 2-4 macro steps. Measured with demInterFoam on the
+settling sphere of ``scenes/examples/resolved_settling_sphere.toml`` (the ``|G|`` and angle of
+a third-order linear recurrence fitted to the velocity frames; ``docs/coupling_validation.md``):
+density ratio 1.16, 4 cells per d, 41 ms: 1.77 at 0.70 pi (model 1.63 at 0.72 pi); 6 cells
+per d, 27.5 ms: 1.46 at 0.68 pi (model 1.41 at 0.68 pi); 4 cells per d, 11.8 ms: 1.01 at
+0.59 pi (model 1.07 at 0.61 pi); density ratio 2, 4 cells per d, 7.9 ms: 0.66 at 0.51 pi
+(model 0.71 at 0.54 pi). A scene whose model ``|G|`` exceeds :data:`RESOLVED_FEEDBACK_LIMIT`
+(the model's 8 % error below 1) is refused, with the longest macro step that passes
+(:func:`resolved_interval_limit`). As ``dt_m -> 0`` only the added mass remains, stable for
+bodies not much lighter than the fluid; where even that fails the density is named.
+Unresolved mode has no such term: its drag is implicit and its added mass is folded into
+the DEM's mass (:func:`coupling.physics.drag.added_mass_loads`), which is why the light
+particle with a long interval of ``tests/coupling/test_stability_hard_cases.py`` runs.
 """
 
 from __future__ import annotations
@@ -68,6 +105,11 @@ COURANT_WARN = 0.5
 UNRESOLVED_CELLS_PER_D = 3.0
 #: Resolved coupling wants at least this many cells per particle diameter.
 RESOLVED_CELLS_PER_D = 8.0
+#: Largest model growth factor per macro step of the resolved feedback that passes (the
+#: model was within 8 % of the measured factors; module docstring).
+RESOLVED_FEEDBACK_LIMIT = 0.92
+#: Added-mass coefficient of a sphere in the resolved feedback model.
+SPHERE_ADDED_MASS = 0.5
 
 
 class CouplingStabilityError(SceneError):
@@ -88,7 +130,8 @@ class Finding:
     Attributes
     ----------
     name : str
-        ``"response_time"``, ``"dense_bed"``, ``"courant"`` or ``"size_ratio"``.
+        ``"response_time"``, ``"dense_bed"``, ``"resolved_feedback"``, ``"courant"`` or
+        ``"size_ratio"``.
     level : str
         ``"ok"``, ``"warning"`` or ``"error"``.
     value, limit : float
@@ -230,6 +273,77 @@ def bed_relaxation_time(d, rho_s, rho_f, mu, eps, drag_law, slip=None, g=9.81):
     return rho_s * math.pi / 6.0 * d**3 / beta
 
 
+def resolved_feedback_amplification(dt_macro, d, rho_s, rho_f, mu, tau, n_sub=None):
+    """Growth factor ``|G|`` per macro step of a resolved body's velocity (module docstring).
+
+    Parameters
+    ----------
+    dt_macro : float
+        Coupling interval, s.
+    d : float
+        Body diameter, m.
+    rho_s, rho_f : float
+        Body and fluid densities, kg/m^3.
+    mu : float
+        Fluid viscosity, Pa s.
+    tau : float
+        Response time of the steady drag (Re- and wall-corrected), s.
+    n_sub : int, optional
+        DEM steps per macro step (the sent velocity is their mean); None: the midpoint.
+
+    Returns
+    -------
+    float
+        The largest ``|z|`` of the characteristic equation's modes.
+    """
+    theta = 0.5 if n_sub is None else (int(n_sub) + 1.0) / (2.0 * int(n_sub))
+    a = dt_macro / tau
+    b = 9.0 * rho_f / rho_s * math.sqrt(mu / rho_f * dt_macro) / d
+    m = SPHERE_ADDED_MASS * rho_f / rho_s
+    poly = np.polynomial.polynomial
+    lhs = poly.polymul(poly.polymul([1.0, 0.0, -1.0], [1.0, 0.0, -(1.0 - theta)]), [a, b, m])
+    lhs = poly.polyadd(lhs, [0.0, 0.0, 1.0])
+    worst = 0.0
+    for w in poly.polyroots(lhs):
+        if w.real < -1e-12 or abs(1.0 - w * w) < 1e-14:
+            continue  # the other branch of the square root, or z at infinity (not a root)
+        worst = max(worst, abs(1.0 / (1.0 - w * w)))
+    return float(worst)
+
+
+def resolved_interval_limit(dt_macro, d, rho_s, rho_f, mu, tau_of, n_sub=None):
+    """Longest macro step ``<= dt_macro`` whose resolved feedback passes, s (0 if none).
+
+    Bisection on log dt over ``[1e-6 dt_macro, dt_macro]`` (``|G|`` grows with the step).
+
+    Parameters
+    ----------
+    dt_macro, d, rho_s, rho_f, mu : float
+        As :func:`resolved_feedback_amplification`.
+    tau_of : float
+        The response time, s (it does not depend on the step).
+    n_sub : int, optional
+        DEM steps per macro step at ``dt_macro`` (their length is kept for shorter steps).
+    """
+
+    def ok(dt):
+        k = None if n_sub is None else max(1, round(n_sub * dt / dt_macro))
+        amp = resolved_feedback_amplification(dt, d, rho_s, rho_f, mu, tau_of, k)
+        return amp <= RESOLVED_FEEDBACK_LIMIT
+
+    if ok(dt_macro):
+        return dt_macro
+    lo, hi = 1e-6 * dt_macro, dt_macro
+    if not ok(lo):
+        return 0.0
+    for _ in range(60):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+        if hi / lo < 1.0 + 1e-4:
+            break
+    return lo
+
+
 def check_coupling(
     *,
     d_min,
@@ -245,6 +359,7 @@ def check_coupling(
     eps_bed,
     drag_law,
     g=9.81,
+    wall_factor=1.0,
 ):
     """All checks of a coupled scene; returns a list of :class:`Finding`.
 
@@ -270,6 +385,9 @@ def check_coupling(
         The scene's drag law (for the bed relaxation time).
     g : float
         Gravity magnitude, m/s^2.
+    wall_factor : float
+        Resolved mode: terminal velocity in the scene's box over the unbounded one, (0, 1]
+        (the walls' extra drag shortens the response time of the resolved feedback).
     """
     out = []
     tau = response_time(d_min, rho_s, rho_f, mu, g=g)
@@ -284,13 +402,41 @@ def check_coupling(
             f"coupling interval {dt_macro:.3g} s vs particle response time tau_p = {tau:.3g} s "
             f"(d = {d_min:.3g} m, Re-corrected): ratio {ratio:.3g}"
             + (
-                "; the implicit drag keeps it stable, but the particles relax within one interval"
-                " to a fluid velocity lagged by up to a macro step"
+                (
+                    "; resolved forcing is explicit: see the resolved_feedback check"
+                    if mode == "resolved"
+                    else "; the implicit drag keeps it stable, but the particles relax within "
+                    "one interval to a fluid velocity lagged by up to a macro step"
+                )
                 if ratio > 1.0
                 else ""
             ),
         )
     )
+
+    if mode == "resolved":
+        tau_w = tau * float(wall_factor)
+        amp = resolved_feedback_amplification(dt_macro, d_min, rho_s, rho_f, mu, tau_w, n_sub)
+        limit = resolved_interval_limit(dt_macro, d_min, rho_s, rho_f, mu, tau_w, n_sub)
+        level = "error" if amp > RESOLVED_FEEDBACK_LIMIT else "ok"
+        out.append(
+            Finding(
+                "resolved_feedback",
+                level,
+                dt_macro,
+                limit,
+                f"resolved forcing lagged by one macro step (density ratio rho_s / rho_f = "
+                f"{rho_s / rho_f:.4g}, d = {d_min:.3g} m, tau_p = {tau_w:.3g} s with walls): the "
+                f"body velocity grows by |G| = {amp:.3g} per macro step (limit "
+                f"{RESOLVED_FEEDBACK_LIMIT:g}); stable coupling interval <= {limit:.4g} s, given "
+                f"{dt_macro:.4g} s"
+                + (
+                    "; no step passes: the body is too light for the explicit resolved forcing"
+                    if limit == 0.0
+                    else ""
+                ),
+            )
+        )
 
     # The bed feedback is that of the unresolved drag; resolved mode exchanges no Ksl.
     if mode != "resolved":

@@ -61,8 +61,12 @@ Checkpoints, resume, faults:
 * the solver dying (killed, crashed) or not answering: :class:`coupling.foam.errors.FoamAppError`
   naming demInterFoam, its exit status and log tail, and the last checkpoint kept; the
   fields it sends are checked every step: a non-finite value or a speed above
-  ``run.max_speed`` raises :class:`FluidDiverged` naming the step, time, field and cell (the
-  solver is then stopped, writing the diverged fields to its time folder for a look).
+  ``run.max_speed`` or a pressure gradient above the scene's bound
+  (:func:`coupling.runs.divergence.gradp_bound`) raises :class:`FluidDiverged` naming the step,
+  time, field and cell (the solver is then stopped, writing the diverged fields to its time
+  folder for a look); bodies reversing at growing speeds or a macro step that cost the solver
+  many times its usual CPU time (:class:`coupling.runs.divergence.DivergenceWatch`) raise
+  :class:`CouplingDiverged` the same way, within a few macro steps of the divergence.
 * ``run.stop_on_leave``: checked after every macro step's DEM advance ("remove" deletes the
   bodies before the void fraction of the step's end is mapped).
 
@@ -145,6 +149,7 @@ from coupling.physics.void_fraction import (
     apply_eps_floor,
     body_volumes,
 )
+from coupling.physics.wall_factor import settling_reference
 from coupling.runs.checkpoint import (
     bodies_from_checkpoint,
     checkpoint_to_resume,
@@ -152,6 +157,7 @@ from coupling.runs.checkpoint import (
     save_checkpoint,
 )
 from coupling.runs.dem_driver import DemRun, RunInterrupted, write_frame
+from coupling.runs.divergence import DivergenceWatch, gradp_bound, process_cpu_seconds
 from coupling.runs.exchange_forces import Received, ResolvedExchange, UnresolvedExchange
 from coupling.runs.exchange_order import ConcurrentOrder, SerialOrder
 from coupling.runs.loop import CheckpointSchedule, TimeLoop
@@ -222,6 +228,16 @@ class FluidDiverged(FoamError):
         self.time = time
         self.field = field
         self.cell = cell
+
+
+class CouplingDiverged(FluidDiverged):
+    """The coupled run is diverging: bodies reversing at growing speeds, or the solver cutting
+    its step inside the coupling step (:mod:`coupling.runs.divergence`).
+
+    A :class:`FluidDiverged` (the solver is stopped the same way; ``gravelfoam`` exit 5) whose
+    ``field`` says what was seen (``"body velocity"`` or ``"solver CPU time"``) and whose
+    ``cell`` is -1.
+    """
 
 
 def _children_cpu():
@@ -341,7 +357,20 @@ class CoupledRun:
         self._case_dir = self._scene_text = None
         #: bodies, steps, cells and memory (:func:`coupling.scene.budget.check_run`)
         self.estimate = None
+        #: the bodies' speed scale, m/s (:meth:`preflight`)
+        self.speed_scale = None
         self.preflight()
+        self._watch = DivergenceWatch(self.speed_scale)
+        fp, g = scene.fluid_properties, float(np.linalg.norm(scene.gravity))
+        #: largest |grad p| of a healthy run, Pa/m (:func:`coupling.runs.divergence.gradp_bound`)
+        self.gradp_limit = gradp_bound(
+            scene.material.density,
+            fp.density,
+            g,
+            self.speed_scale,
+            self.dt_macro,
+            self.cfg.cell_size,
+        )
 
     # ------------------------------------------------------------------ messages
     def _log(self, text):
@@ -440,7 +469,27 @@ class CoupledRun:
             eps_bed=max(eps_bed, self.cfg.eps_min),
             drag_law=fp.drag_law,
             g=float(np.linalg.norm(s.gravity)),
+            wall_factor=self._wall_factor(float(d.min())),
         )
+
+    def _wall_factor(self, d):
+        """Resolved mode: the settling speed of a sphere of diameter ``d`` (m) in a square box
+        of the domain's narrower horizontal side over the unbounded one (1 unresolved, or
+        where the box is too narrow for the correlation)."""
+        s = self.scene
+        if self.cfg.mode != "resolved":
+            return 1.0
+        fp = s.fluid_properties
+        side = float(min(s.domain.extent[0], s.domain.extent[1]))
+        g = float(np.linalg.norm(s.gravity))
+        if not d < 0.5 * side:
+            return 1.0
+        try:
+            return settling_reference(
+                d, s.material.density, fp.density, fp.viscosity, side, g
+            ).wall_factor
+        except (ValueError, ZeroDivisionError):
+            return 1.0
 
     def preflight(self):
         """Refuse, before anything is written, a scene this run cannot carry out.
@@ -478,6 +527,7 @@ class CoupledRun:
             eps_bed = 1.0 - p.packing.solid_fraction_guess
         else:
             d, v, eps_bed = p.diameter, p.velocity, 1.0
+        self.speed_scale = max(self._v_max(d, v), 1e-6)
         self._refuse_unstable(self._findings(d, v, eps_bed))
         if p.source == "explicit" and c.mode != "resolved":
             eps = self._explicit_fluid_fraction(counts)
@@ -522,6 +572,17 @@ class CoupledRun:
                 need = (
                     f"needs a macro step <= {c.cell_size / v:.4g} s (Courant {f.limit:g}) or "
                     f"coupled.cell_size >= {v * self.dt_macro / f.limit:.4g} m"
+                )
+            elif f.name == "resolved_feedback" and f.limit == 0.0:
+                fp = self.scene.fluid_properties
+                need = (
+                    f"material.density = {self.scene.material.density:g} kg/m^3 is too light for "
+                    f"resolved coupling in fluid_properties.density = {fp.density:g} kg/m^3"
+                )
+            elif f.name == "resolved_feedback":
+                need = (
+                    f"needs a macro step <= {f.limit:.4g} s (coupled.fluid_dt <= "
+                    f"{f.limit / c.fluid_steps_per_macro:.4g} s)"
                 )
             else:
                 need = f"needs a macro step <= {f.limit:.4g} s"
@@ -959,16 +1020,32 @@ class CoupledRun:
             u = fields["U"]
             speed2 = np.einsum("ij,ij->i", u, u)
             cell = int(np.argmax(speed2))
-            if not speed2[cell] > bound * bound:
+            if speed2[cell] > bound * bound:
+                speed = np.sqrt(speed2)
+                n_fast = int((speed > bound).sum())
+                bad = (
+                    "U",
+                    cell,
+                    f"|U| = {speed[cell]:.4g} m/s, above run.max_speed = {bound:g} m/s "
+                    f"({n_fast} cells; a Courant explosion)",
+                )
+        if bad is None and "gradp" in fields:
+            gp = fields["gradp"]
+            g2 = np.einsum("ij,ij->i", gp, gp)
+            cell = int(np.argmax(g2))
+            if not g2[cell] > self.gradp_limit**2:
                 return
-            speed = np.sqrt(speed2)
-            n_fast = int((speed > bound).sum())
+            n_bad = int((g2 > self.gradp_limit**2).sum())
             bad = (
-                "U",
+                "gradp",
                 cell,
-                f"|U| = {speed[cell]:.4g} m/s, above run.max_speed = {bound:g} m/s "
-                f"({n_fast} cells; a Courant explosion)",
+                f"|grad p| = {math.sqrt(g2[cell]):.4g} Pa/m, above the scene's bound "
+                f"{self.gradp_limit:.4g} Pa/m ({n_bad} cells; coupling.runs.divergence.gradp_bound"
+                ": 20 x (rho_max g + rho_f v / dt_macro + rho_f v^2 / h), v = "
+                f"{self.speed_scale:.3g} m/s)",
             )
+        if bad is None:
+            return
         name, cell, what = bad
         nx, ny, _ = (int(v) for v in grid.shape)
         ijk = np.array([cell % nx, (cell // nx) % ny, cell // (nx * ny)])
@@ -983,6 +1060,29 @@ class CoupledRun:
             t,
             name,
             cell,
+        )
+
+    def _check_divergence(self, n, t, sim, solver):
+        """Raise CouplingDiverged at the start of macro step ``n`` (time ``t``, s) if the bodies
+        reverse at growing speeds or the solver's last macro step cost many times the usual
+        CPU time (:class:`coupling.runs.divergence.DivergenceWatch`)."""
+        found = self._watch.solver_cpu(process_cpu_seconds(solver.pid))
+        what = "solver CPU time"
+        if found is None:
+            velocity = np.empty_like(sim.bodies.velocity)
+            velocity[sim.bodies.body_id] = sim.bodies.velocity
+            found, what = self._watch.bodies(velocity), "body velocity"
+        if found is None:
+            return
+        raise CouplingDiverged(
+            f"coupled run diverging at exchange step {n}, t = {t:.6g} s: {found}; the run "
+            f"stopped before the DEM used the fields; {self._kept()}; see "
+            f"{FLUID_DIR}/log.demInterFoam and the coupling checks in run.log (a smaller "
+            "coupled.fluid_dt usually helps)",
+            n,
+            t,
+            what,
+            -1,
         )
 
     def _progress_extra(self):
@@ -1010,6 +1110,7 @@ class CoupledRun:
                 f"fluid step {n} is at t = {header.time}, expected {n * self.dt_macro}"
             )
         self._check_fluid(n, header.time, fields, vf.grid)
+        self._check_divergence(n, header.time, sim, solver)
         rec["exchange_io_s"] = clock() - t  # reading and checking the fluid's message
         self._received(n, sim)
 

@@ -296,3 +296,166 @@ def test_particle_leaving_the_fluid_domain_stops_with_a_clear_message(tmp_path, 
         os.killpg(run.solver.pid, 0)
     marker = json.loads((tmp_path / "run" / "gravelfoam-run.json").read_text())
     assert marker["status"] == "failed"
+
+
+# ------------------------------------------------- resolved bodies near neutral buoyancy
+def _near_neutral_scene(rho_s, cells_per_d, end=0.6, fluid_dt=None):
+    """The resolved settling sphere (``scenes/examples/resolved_settling_sphere.toml``) at
+    density ``rho_s``, with the project's own fluid step unless ``fluid_dt`` is given (particle
+    Courant number 0.35 of the wall-corrected terminal velocity, as
+    :func:`coupling.physics.settling_validation.settling_scene` chooses it)."""
+    import tomllib
+
+    from coupling.physics.settling_validation import COURANT, SCENE_PATH
+    from coupling.physics.wall_factor import settling_reference
+
+    data = tomllib.loads(SCENE_PATH.read_text())
+    data["material"]["density"] = rho_s
+    d = float(data["particles"]["bodies"][0]["diameter"])
+    h = d / cells_per_d
+    ref = settling_reference(d, rho_s, 1000.0, 0.25, 0.06)
+    data["coupled"]["cell_size"] = h
+    data["coupled"]["fluid_dt"] = COURANT * h / ref.w if fluid_dt is None else fluid_dt
+    data["time"]["end"] = end
+    data["time"]["output_interval"] = data["coupled"]["fluid_dt"]
+    return scene_from_dict(data, SCENE_PATH)
+
+
+def test_resolved_feedback_model_meets_the_measured_growth_factors():
+    """The model of :func:`coupling.physics.checks.resolved_feedback_amplification` against the
+    growth factors measured with demInterFoam (docs/coupling_validation.md, 2025 row)."""
+    from coupling.physics.checks import resolved_feedback_amplification
+    from coupling.physics.wall_factor import settling_reference
+
+    # (rho_s, macro step s, DEM steps, measured |G|)
+    for rho_s, dt, n_sub, measured in (
+        (1160.0, 0.04127, 318, 1.77),
+        (1160.0, 0.02751, 212, 1.46),
+        (1160.0, 0.01179, 91, 1.01),
+        (1160.0, 0.007222, 56, 0.88),
+        (2000.0, 0.007895, 61, 0.66),
+    ):
+        wall = settling_reference(0.01, rho_s, 1000.0, 0.25, 0.06).wall_factor
+        tau = response_time(0.01, rho_s, 1000.0, 0.25) * wall
+        amp = resolved_feedback_amplification(dt, 0.01, rho_s, 1000.0, 0.25, tau, n_sub)
+        assert amp == pytest.approx(measured, rel=0.09), (rho_s, dt, amp, measured)
+    # the growth factor rises with the step and with rho_f / rho_s
+    tau = response_time(0.01, 1160.0, 1000.0, 0.25)
+    g = [
+        resolved_feedback_amplification(dt, 0.01, 1160.0, 1000.0, 0.25, tau)
+        for dt in (1e-3, 4e-3, 1.6e-2, 6.4e-2)
+    ]
+    assert np.all(np.diff(g) > 0)
+    assert resolved_feedback_amplification(1.6e-2, 0.01, 1100.0, 1000.0, 0.25, tau) > g[2]
+
+
+def test_near_neutral_resolved_sphere_at_the_project_step_is_refused():
+    """Density ratio 1.16 at 4 and 6 cells per d with the project's step: the run diverged
+    (velocity reversing every 1-2 macro steps from t = 0.1 s, growth 1.77 and 1.46 per step,
+    then a DEM fault) while the checks said ok. Now refused before anything is written,
+    naming coupled.fluid_dt, its value and the limit; at the limit the scene passes, and the
+    validation case (density ratio 2) passes at 4, 8 and 12 cells per d."""
+    from coupling.physics.checks import CouplingStabilityError
+    from coupling.physics.settling_validation import settling_scene
+    from coupling.runs.coupled_driver import CoupledRun
+
+    for cells in (4, 6):
+        scene = _near_neutral_scene(1160.0, cells)
+        out = Path("/nonexistent-gravelfoam-run")
+        with pytest.raises(CouplingStabilityError) as err:
+            CoupledRun(scene, out, vtk=False)
+        text = str(err.value)
+        assert "coupled.fluid_dt = " in text and "resolved_feedback" in text
+        assert "density ratio rho_s / rho_f = 1.16" in text
+        limit = float(text.split("coupled.fluid_dt <= ")[1].split(" s")[0])
+        assert 0.006 < limit < 0.009  # measured stable at 7.2 ms (|G| 0.88 at 4, 0.90 at 6)
+        assert not out.exists()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", CouplingWarning)
+            CoupledRun(_near_neutral_scene(1160.0, cells, fluid_dt=limit), out, vtk=False)
+    for cells in (4, 8, 12):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", CouplingWarning)
+            CoupledRun(settling_scene(cells), Path("/nonexistent-gravelfoam-run"), vtk=False)
+
+
+def test_a_body_too_light_for_resolved_forcing_names_the_density():
+    """Far lighter than the fluid, no step is stable (the added mass alone amplifies)."""
+    from coupling.physics.checks import check_coupling
+
+    args = dict(
+        d_min=0.01,
+        d_max=0.01,
+        rho_s=200.0,
+        rho_f=1000.0,
+        mu=0.25,
+        dt_macro=1e-3,
+        n_sub=10,
+        cell_size=0.00125,
+        mode="resolved",
+        v_max=0.01,
+        eps_bed=1.0,
+        drag_law="schiller_naumann",
+    )
+    found = {f.name: f for f in check_coupling(**args)}["resolved_feedback"]
+    assert found.level == "error" and found.limit == 0.0 and "too light" in found.message
+    ok = {f.name: f for f in check_coupling(**dict(args, rho_s=1000.0))}["resolved_feedback"]
+    assert ok.level == "ok" and ok.limit == 1e-3
+
+
+@pytest.mark.openfoam
+def test_a_diverging_resolved_run_stops_within_a_few_macro_steps(
+    tmp_path, solver_built, monkeypatch
+):
+    """The refused scene (density ratio 1.16, 4 cells per d, 41 ms) forced to run by lifting
+    the check's limit: it must stop at the start of a macro step once the sphere reversed
+    twice at speeds above 3 x the scene's speed scale (before: it ran until the sphere left
+    the box at 0.45 s, speeds of 1.8 m/s), with the solver stopped and the run marked
+    failed."""
+    import coupling.physics.checks as checks
+    from coupling.runs.coupled_driver import CoupledRun, CouplingDiverged
+
+    monkeypatch.setattr(checks, "RESOLVED_FEEDBACK_LIMIT", math.inf)
+    run = CoupledRun(_near_neutral_scene(1160.0, 4), tmp_path / "run", vtk=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CouplingWarning)
+        with pytest.raises(CouplingDiverged, match=r"reversed its direction 2 times") as err:
+            run.run()
+    assert err.value.field == "body velocity"
+    assert err.value.step <= 8  # measured 6 (t = 0.25 s); the growth starts at about 0.1 s
+    assert len(run.history) == err.value.step
+    assert run.solver.returncode is not None
+    marker = json.loads((tmp_path / "run" / "gravelfoam-run.json").read_text())
+    assert marker["status"] == "failed"
+
+
+def test_divergence_watch_reversals_and_solver_cpu():
+    """:class:`coupling.runs.divergence.DivergenceWatch` on made-up histories."""
+    from coupling.runs.divergence import DivergenceWatch, gradp_bound
+
+    def feed(watch, vz):
+        return [watch.bodies(np.array([[0.0, 0.0, v], [0.0, 0.0, -0.01]])) for v in vz]
+
+    # a bounce: one reversal, even a fast one; a body at rest jittering: slow reversals
+    assert not any(feed(DivergenceWatch(0.1), [-0.1, -0.35, 0.32, 0.2, 0.1, -0.05]))
+    assert not any(feed(DivergenceWatch(0.1), [1e-6, -2e-6, 3e-6, -4e-6, 5e-6]))
+    # growing alternation above 3 x 0.1 m/s: found at the second fast reversal
+    seen = feed(DivergenceWatch(0.1), [-0.1, 0.2, -0.35, 0.5, -0.8])
+    assert seen[:4] == [None] * 4 and "body 0 reversed its direction 2 times" in seen[4]
+    # a change of the body count starts again
+    w = DivergenceWatch(0.1)
+    feed(w, [-0.4, 0.5])
+    assert w.bodies(np.array([[0.0, 0.0, -0.6]])) is None
+
+    w = DivergenceWatch(0.1)
+    cpu = np.cumsum([0.0, 3.0, 0.3, 0.31, 0.29, 0.3, 0.32, 25.0])  # start, steady, a cut step
+    found = [w.solver_cpu(c) for c in cpu]
+    assert found[:-1] == [None] * 7 and "cutting its time step" in found[-1]
+    w = DivergenceWatch(0.1)  # fast steps: the absolute floor of 2 s
+    assert not any(w.solver_cpu(c) for c in np.cumsum([0, 1, 0.01, 0.01, 0.01, 0.01, 1.5]))
+    assert w.solver_cpu(None) is None
+    # the bound of the issue's resolved case: 20 x (rho_s g + rho v / dt + rho v^2 / h)
+    b = gradp_bound(1160.0, 1000.0, 9.81, 0.0298, 0.0413, 0.0025)
+    assert b == pytest.approx(
+        20 * (1160 * 9.81 + 1000 * 0.0298 / 0.0413 + 1000 * 0.0298**2 / 0.0025)
+    )
