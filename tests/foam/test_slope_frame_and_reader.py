@@ -131,10 +131,11 @@ def test_generated_start_folder_reads_without_vtk_messages(tmp_path, variant):
 
 
 @pytest.mark.openfoam
-def test_dambreak_start_folder_reads_without_vtk_messages(tmp_path):
+@pytest.mark.parametrize("kind", ["dambreak", "column"])
+def test_dambreak_and_column_start_folders_read_without_vtk_messages(tmp_path, kind):
     import pyvista as pv
 
-    from coupling.foam.case import DamBreakCase, generate_case
+    from coupling.foam.case import ColumnCase, DamBreakCase, generate_case
     from coupling.foam.env import foam_environment
     from coupling.foam.errors import FoamNotInstalledError
 
@@ -142,7 +143,18 @@ def test_dambreak_start_folder_reads_without_vtk_messages(tmp_path):
         foam_environment()
     except FoamNotInstalledError as exc:
         pytest.skip(str(exc))
-    path = generate_case(DamBreakCase(cell_size=0.05715 / 5), tmp_path, "case")
+    if kind == "dambreak":
+        case = DamBreakCase(cell_size=0.05715 / 5)
+    else:
+        case = ColumnCase(
+            width_x=0.02,
+            width_y=0.02,
+            height=0.08,
+            cell_size=0.01,
+            free_surface=True,
+            water_depth=0.04,
+        )
+    path = generate_case(case, tmp_path, "case")
     with pv.VtkErrorCatcher(raise_errors=False, send_to_logging=False) as caught:
         reader = pv.OpenFOAMReader(str(path / "case.foam"))
         reader.skip_zero_time = False
