@@ -159,26 +159,35 @@ def hertz_modulus(e1, nu1, e2=math.inf, nu2=0.0):
 
 @dataclass(frozen=True)
 class ContactMaterial:
-    """One material for all bodies and walls.
+    """One material for all bodies and walls (the paper's eqs. 13-18).
+
+    This is also the scene's ``[material]`` section: :mod:`coupling.scene.schema` reads it into
+    this class, with these defaults, and refuses a value outside the range given here.
 
     Attributes
     ----------
     density : float
-        Solid density, kg m^-3.
+        Solid density, kg m^-3, [10, 20000].
     youngs_modulus : float
-        E, Pa.
+        Young's modulus E, Pa, [1e4, 1e12].
     poisson_ratio : float
-        nu, -.
+        Poisson's ratio nu, -, (0, 0.5).
     restitution : float
-        Target coefficient of restitution e, -.
+        Target coefficient of restitution e, -, (0, 1].
     friction : float
-        Coulomb coefficient between particles, -.
+        Coulomb coefficient between particles, -, [0, 2].
     wall_friction : float
-        Coulomb coefficient between particles and walls, -.
+        Coulomb coefficient between particles and walls, -, [0, 2] (the default of a scene
+        wall's ``friction``); a scene without it takes ``friction``.
     rolling_friction : float
-        Rolling-resistance coefficient (elastic-plastic spring-dashpot, EPSD type), -; 0 = off.
+        Rolling-resistance coefficient (elastic-plastic spring-dashpot, EPSD type), -, [0, 1];
+        0 = off.
     damping_mapping : str
-        ``"paper"`` (eq. 18) or ``"hertz"`` (exact restitution for Hertz springs).
+        How e maps to the dashpot: ``"paper"`` (eq. 18) or ``"hertz"`` (exact restitution for
+        Hertz springs).
+
+    Built directly (the DEM's tests and benchmarks), only ``damping_mapping`` and
+    ``poisson_ratio`` in [0, 0.5) are checked.
     """
 
     density: float = 2650.0

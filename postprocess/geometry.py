@@ -4,12 +4,26 @@ Conventions: x along the channel (the block sits at small x behind a gate, flow 
 y across, z up; the floor is the domain's lower z and the channel centre line is the domain's
 mid-width.
 
-The geometry comes from the resolved scene stored in the run file (TOML, or JSON): the domain
-box (``domain.lower``, ``domain.upper``, ``domain.periodic_y``), the packing region
-(``particles.packing.region_lower/upper`` and ``fill_height``) for the block, the size classes
-(``particles.diameters``) and the gate removal time (the smallest ``walls[].remove_at``).
-Whatever the scene lacks is taken from the particles of the initial frame: their bounding box
-for the domain and the block, the distinct diameters (rounded to 0.1 mm) for the classes.
+The geometry comes from the resolved scene the run file records (its root attribute
+``scene``, the text of :func:`coupling.scene.schema.scene_text`), read back through the scene
+schema (:func:`coupling.scene.schema.scene_from_text`) into a
+:class:`~coupling.scene.schema.Scene`: the domain box and ``periodic_y``, the packing region
+and ``fill_height`` for the block, ``bed_height``, the size classes (``particles.diameters``),
+the gate removal time (the smallest ``walls[].remove_at``; 0 without a gate) and gravity.
+
+Files whose scene is not a schema scene. The rule (:func:`read_scene`):
+
+* no scene at all (the attribute absent or blank: a run file written by other tools): the
+  geometry is taken from the particles of the frame at t = 0, their bounding box for the domain
+  and the block, their distinct diameters (rounded to 0.1 mm) for the classes; no gate, no
+  bed, gravity (0, 0, -9.81) m/s^2;
+* a scene that does not pass the schema (an old or foreign file): a
+  :class:`~dem.particle_file.ParticleFileError` naming the run file and the first key that
+  fails, with the schema's reason. Nothing is guessed from a scene that is there but not
+  understood: a partly read scene would give other windows without saying so;
+* a valid scene of explicit bodies (``particles.source = "explicit"``: no packing region):
+  domain, gate, gravity and name from the scene, the block from the bodies' bounding box at
+  the gate removal, the classes from the scene's body diameters (rounded to 0.1 mm).
 
 Scaling rule. The paper's block is 2 m long (x), 1 m wide (y) and 2 m high (z); every window it
 gives in metres is scaled by ``block_length / 2``, ``block_width / 1`` and ``block_height / 2``
@@ -24,47 +38,62 @@ fixed-bed runs, from the block's base here). The bed's bodies (the run file's fi
 ``n_bed_bodies``) are left out of the tip's cluster, so the tip is the failed block's front.
 """
 
-import json
-import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["ChannelGeometry", "parse_scene_text", "PAPER_BLOCK"]
+from coupling.scene.schema import GeneratedParticles, SceneError, scene_from_text
+from dem.particle_file import ParticleFileError
+
+__all__ = ["ChannelGeometry", "read_scene", "PAPER_BLOCK", "STANDARD_GRAVITY"]
 
 PAPER_BLOCK = (2.0, 1.0, 2.0)  # length (x), width (y), height (z) of the paper's block, m
+STANDARD_GRAVITY = (0.0, 0.0, -9.81)  # m/s^2, for a run file without a scene
 
 
-def parse_scene_text(text):
-    """Parse the ``scene`` attribute (TOML, else JSON) into a dict; {} if neither parses.
+def read_scene(run):
+    """The run's scene, read through the scene schema; None when the file records none.
 
     Parameters
     ----------
-    text : str
+    run : RunFile
+        Its ``scene_text`` is the root attribute ``scene``.
 
     Returns
     -------
-    dict
+    coupling.scene.schema.Scene or None
+        None when the attribute is absent or blank.
+
+    Raises
+    ------
+    ParticleFileError
+        The scene does not pass the schema (an old or foreign file); the message names the
+        run file, the key and the reason.
     """
+    text = run.scene_text
     if not text or not text.strip():
-        return {}
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError:
-        pass
-    try:
-        data = json.loads(text)
-    except ValueError:
-        return {}
-    return data if isinstance(data, dict) else {}
-
-
-def _vec(value):
-    try:
-        v = np.asarray(value, dtype=np.float64).reshape(3)
-    except (TypeError, ValueError):
         return None
-    return v if np.all(np.isfinite(v)) else None
+    try:
+        return scene_from_text(text, f"{run.path} (attribute 'scene')")
+    except SceneError as exc:
+        raise ParticleFileError(
+            f"{exc}; the run's scene does not pass the scene schema (a file of another "
+            "version or program?), and post-processing reads the channel and the block from it"
+        ) from None
+
+
+def _block_from_particles(run, gate_time):
+    """Bounding box (lower, upper), m, shape (3,) each, of the member spheres at the gate."""
+    i0 = run.frame_at_time(gate_time) if run.n_frames else 0
+    spheres = run.member_spheres(i0)
+    lo = np.min(spheres.centres - spheres.radii[:, None], axis=0)
+    hi = np.max(spheres.centres + spheres.radii[:, None], axis=0)
+    return lo, hi
+
+
+def _distinct_diameters(diameter):
+    """Sorted distinct diameters rounded to 0.1 mm, m."""
+    return np.unique(np.round(np.asarray(diameter, dtype=np.float64), 4))
 
 
 @dataclass(frozen=True)
@@ -92,6 +121,8 @@ class ChannelGeometry:
         Height of the movable bed over the floor, m (0: a fixed floor).
     n_bed_bodies : int
         The run file's first ``n_bed_bodies`` bodies form the bed.
+    gravity : ndarray, shape (3,)
+        Gravitational acceleration, m/s^2.
     """
 
     domain_lower: np.ndarray
@@ -106,73 +137,70 @@ class ChannelGeometry:
     name: str = ""
     bed_height: float = 0.0
     n_bed_bodies: int = 0
+    gravity: np.ndarray = field(default_factory=lambda: np.array(STANDARD_GRAVITY))
 
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_run(cls, run, scene=None):
-        """Build the geometry of a :class:`~postprocess.runfile.RunFile`.
+        """Build the geometry of a :class:`~postprocess.runfile.RunFile` (module docstring).
 
         Parameters
         ----------
         run : RunFile
-        scene : dict, optional
-            The parsed scene; parsed from ``run.scene_text`` when omitted.
+        scene : coupling.scene.schema.Scene, optional
+            The run's scene; :func:`read_scene` of ``run`` when omitted.
+
+        Raises
+        ------
+        ParticleFileError
+            The run's scene does not pass the schema (``scene`` omitted).
         """
-        scene = parse_scene_text(run.scene_text) if scene is None else scene
-        walls = scene.get("walls") or []
-        times = [
-            float(w["remove_at"])
-            for w in walls
-            if isinstance(w, dict) and isinstance(w.get("remove_at"), int | float)
-        ]
-        gate_time = min(times) if times else 0.0
-        i0 = run.frame_at_time(gate_time) if run.n_frames else 0
-        spheres = run.member_spheres(i0)
-        lo_p = np.min(spheres.centres - spheres.radii[:, None], axis=0)
-        hi_p = np.max(spheres.centres + spheres.radii[:, None], axis=0)
-
-        domain = scene.get("domain") or {}
-        lower, upper = _vec(domain.get("lower")), _vec(domain.get("upper"))
-        if lower is None or upper is None or np.any(upper <= lower):
-            lower, upper = lo_p.copy(), hi_p.copy()
-        periodic = bool(domain.get("periodic_y", False))
-
-        particles = scene.get("particles") or {}
-        packing = particles.get("packing") or {}
-        r_lo, r_hi = _vec(packing.get("region_lower")), _vec(packing.get("region_upper"))
-        if r_lo is not None and r_hi is not None and np.all(r_hi > r_lo):
-            x0, x1 = float(r_lo[0]), float(r_hi[0])
-            width = float(r_hi[1] - r_lo[1])
-            fill = packing.get("fill_height")
-            height = float(fill) if isinstance(fill, int | float) and fill > 0 else None
+        scene = read_scene(run) if scene is None else scene
+        if scene is None:
+            lo_p, hi_p = _block_from_particles(run, 0.0)
+            return cls(
+                domain_lower=lo_p.copy(),
+                domain_upper=hi_p.copy(),
+                periodic_y=False,
+                block_x0=float(lo_p[0]),
+                block_x1=float(hi_p[0]),
+                block_width=max(float(hi_p[1] - lo_p[1]), 1e-12),
+                block_height=max(float(hi_p[2] - lo_p[2]), 1e-12),
+                classes=_distinct_diameters(run.diameter),
+                gate_time=0.0,
+            )
+        times = [w.remove_at for w in scene.walls if w.remove_at is not None]
+        gate_time = float(min(times)) if times else 0.0
+        lower = np.array(scene.domain.lower, dtype=np.float64)
+        upper = np.array(scene.domain.upper, dtype=np.float64)
+        particles = scene.particles
+        if isinstance(particles, GeneratedParticles):
+            packing = particles.packing
+            x0, x1 = float(packing.region_lower[0]), float(packing.region_upper[0])
+            width = float(packing.region_upper[1] - packing.region_lower[1])
+            height = float(packing.fill_height)
+            bed = float(packing.bed_height)
+            classes = np.array(particles.diameters, dtype=np.float64)
         else:
-            x0, x1, width, height = float(lo_p[0]), float(hi_p[0]), float(hi_p[1] - lo_p[1]), None
-        bed = packing.get("bed_height", 0.0)
-        bed = float(bed) if isinstance(bed, int | float) and bed > 0 else 0.0
-        if height is None:
-            height = float(hi_p[2] - lower[2]) - bed
-
-        diam = particles.get("diameters")
-        try:
-            classes = np.sort(np.asarray(diam, dtype=np.float64).reshape(-1))
-        except (TypeError, ValueError):
-            classes = np.empty(0)
-        if classes.size == 0 or not np.all(classes > 0):
-            classes = np.unique(np.round(run.diameter, 4))
-        name = scene.get("name", "")
+            lo_p, hi_p = _block_from_particles(run, gate_time)
+            x0, x1, width = float(lo_p[0]), float(hi_p[0]), float(hi_p[1] - lo_p[1])
+            height = float(hi_p[2] - lower[2])
+            bed = 0.0
+            classes = _distinct_diameters(particles.diameter)
         return cls(
             domain_lower=lower,
             domain_upper=upper,
-            periodic_y=periodic,
+            periodic_y=bool(scene.domain.periodic_y),
             block_x0=x0,
             block_x1=x1,
             block_width=max(width, 1e-12),
             block_height=max(height, 1e-12),
             classes=classes,
             gate_time=gate_time,
-            name=str(name) if isinstance(name, str) else "",
+            name=scene.name,
             bed_height=bed,
             n_bed_bodies=int(getattr(run, "n_bed_bodies", 0)) if bed > 0 else 0,
+            gravity=np.array(scene.gravity, dtype=np.float64),
         )
 
     # ------------------------------------------------------------------ derived values

@@ -4,8 +4,10 @@
 JSON-ready ``metrics`` dict (SI units unless a key ends in ``_mm`` or ``_deg``), the time
 series (``series``) and the profiles the figures need. The initial state is the last frame at
 or before the gate removal (``walls[].remove_at`` in the scene; frame 0 without a gate), the
-final state the last frame. Definitions are in :mod:`postprocess.concentration`,
-:mod:`postprocess.surface` and :mod:`postprocess.sorting`.
+final state the last frame; the scene is read through the scene schema
+(:mod:`postprocess.geometry` says what happens to a file whose scene is missing or fails it).
+Definitions are in :mod:`postprocess.concentration`, :mod:`postprocess.surface` and
+:mod:`postprocess.sorting`.
 
 The initial concentration is the mean of the column profile over the bins more than one
 largest diameter away from the base and from the lower of the block's top and the column's free
@@ -28,7 +30,7 @@ import numpy as np
 
 from postprocess.clusters import default_gap
 from postprocess.concentration import SolidVolume, deposit_mean
-from postprocess.geometry import ChannelGeometry, parse_scene_text
+from postprocess.geometry import ChannelGeometry
 from postprocess.runfile import RunFile
 from postprocess.sorting import (
     MIN_GROUP,
@@ -125,10 +127,8 @@ def analyse_run(folder, gap=None):
 def _analyse(folder, run, gap):
     if run.n_frames == 0:
         raise ValueError(f"{run.path}: the run file holds no frames")
-    scene = parse_scene_text(run.scene_text)
-    geo = ChannelGeometry.from_run(run, scene)
-    gvec = np.asarray(scene.get("gravity", [0.0, 0.0, -9.81]), dtype=np.float64).reshape(-1)
-    g_abs = float(np.linalg.norm(gvec)) or 9.81
+    geo = ChannelGeometry.from_run(run)
+    g_abs = float(np.linalg.norm(geo.gravity)) or 9.81
     gap = default_gap(run.diameter) if gap is None else float(gap)
     vol = run.body_volume
     d_max = float(np.max(geo.classes))

@@ -19,11 +19,14 @@ from coupling.scene.schema import (
     GeneratedParticles,
     SceneError,
     load_scene,
+    scene_from_text,
+    scene_text,
     scene_to_dict,
     shape_names,
     write_resolved_scene,
 )
 from coupling.scene.toml_write import dumps_toml
+from dem.material import ContactMaterial
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "scenes" / "examples"
 EXAMPLE_NAMES = ["minimal_generated", "dam_break_coupled", "explicit_inline", "explicit_csv"]
@@ -135,6 +138,26 @@ def test_resolved_scene_round_trip(name, tmp_path):
     text2 = write_resolved_scene(again, tmp_path / "second").read_text().splitlines()[2:]
     assert text1 == text2
     assert not list((tmp_path / "case").glob("*.tmp"))
+
+
+@pytest.mark.parametrize("name", EXAMPLE_NAMES)
+def test_scene_text_reads_back_through_scene_from_text(name):
+    """The text a run file records (scene_text) is a scene: it reads back to an equal Scene."""
+    scene = load_scene(_example(name))
+    text = scene_text(scene)
+    again = scene_from_text(text, "run.h5 (attribute 'scene')")
+    assert again == scene and scene_text(again) == text
+    with pytest.raises(SceneError, match=r"^run\.h5 \(attribute 'scene'\): TOML syntax error"):
+        scene_from_text(text + "\n[domain\n", "run.h5 (attribute 'scene')")
+
+
+def test_the_material_section_is_the_dem_contact_material():
+    """One definition: [material] reads into dem.material.ContactMaterial, with its defaults."""
+    scene = load_scene(_example("minimal_generated"))
+    assert type(scene.material) is ContactMaterial
+    assert scene.material == ContactMaterial()  # the example sets no material key
+    keys = [f.name for f in dataclasses.fields(ContactMaterial)]
+    assert list(scene_to_dict(scene)["material"]) == keys
 
 
 def test_round_trip_keeps_awkward_floats_exact(tmp_path):

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coupling.scene.schema import SceneError
-from dem.material import ContactMaterial, safe_time_step
+from dem.material import safe_time_step
 from dem.shapes import SHAPE_NAMES, make_template
 from dem.walls import Wall
 
@@ -39,18 +39,8 @@ class ShapeSet:
 
 
 def contact_material(scene):
-    """The scene's :class:`dem.material.ContactMaterial`."""
-    m = scene.material
-    return ContactMaterial(
-        density=m.density,
-        youngs_modulus=m.youngs_modulus,
-        poisson_ratio=m.poisson_ratio,
-        restitution=m.restitution,
-        friction=m.friction,
-        wall_friction=m.wall_friction,
-        rolling_friction=m.rolling_friction,
-        damping_mapping=m.damping_mapping,
-    )
+    """The scene's :class:`dem.material.ContactMaterial` (its ``[material]`` section as read)."""
+    return scene.material
 
 
 def walls_of(scene):

@@ -1,13 +1,15 @@
 """Scene files: TOML parsed and checked into frozen dataclasses, with errors that say what to fix.
 
 A scene is one TOML file; the dataclasses below are its schema (one per section, attributes =
-keys, with defaults and ranges; all values SI). :func:`load_scene` reads it, fills every
+keys, with defaults and ranges; all values SI), except ``[material]``, which is read into the
+DEM's own :class:`dem.material.ContactMaterial`. :func:`load_scene` reads it, fills every
 default, checks types, ranges and the cross-conditions between sections *before* anything is
-computed, and returns a :class:`Scene`. Every problem raises :class:`SceneError` (a
-:class:`ValueError`) whose message names the file, the key path (``material.poisson_ratio``,
-``walls[1].normal``), the value and the allowed range or choices; unknown keys get a
-did-you-mean suggestion and TOML syntax errors keep tomllib's line and column. Checking stops
-at the first problem.
+computed, and returns a :class:`Scene`; :func:`scene_from_text` does the same for TOML text
+(the resolved scene a run file records, read back by the post-processing). Every problem
+raises :class:`SceneError` (a :class:`ValueError`) whose message names the file, the key path
+(``material.poisson_ratio``, ``walls[1].normal``), the value and the allowed range or
+choices; unknown keys get a did-you-mean suggestion and TOML syntax errors keep tomllib's line
+and column. Checking stops at the first problem.
 
 Explicit bodies come inline (``particles.bodies = [{position, velocity, angular_velocity,
 diameter, shape}, ...]``) or from a CSV file (``particles.csv``) with a header naming the
@@ -69,7 +71,7 @@ import math
 import re
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import ClassVar
 
@@ -78,12 +80,13 @@ import numpy as np
 from coupling.physics import drag
 from coupling.scene.toml_write import dumps_toml, escape_control_characters
 from dem.atomic_write import write_text_atomic
+from dem.material import DAMPING_MAPPINGS, ContactMaterial
 
 __all__ = [
     "SceneError",
     "Scene",
     "DomainConfig",
-    "MaterialConfig",
+    "MATERIAL_KEYS",
     "WallConfig",
     "GeneratedParticles",
     "PackingConfig",
@@ -94,7 +97,10 @@ __all__ = [
     "CoupledConfig",
     "RunConfig",
     "load_scene",
+    "scene_from_dict",
+    "scene_from_text",
     "scene_to_dict",
+    "scene_text",
     "write_resolved_scene",
     "RESOLVED_SCENE_NAME",
     "RESOLVED_BODIES_NAME",
@@ -108,7 +114,6 @@ RESOLVED_BODIES_NAME = "scene.resolved.bodies.csv"
 INLINE_BODIES_MAX = 1000
 FLUID_MODES = ("none", "quiescent", "coupled")
 DRAG_LAWS = tuple(drag.DRAG_LAWS)  # the names of the drag registry, in its order
-DAMPING_MAPPINGS = ("paper", "hertz")
 WALL_KINDS = ("plane", "rectangle")
 WALL_MATERIAL_KEYS = ("youngs_modulus", "poisson_ratio", "restitution", "rigid")
 PARTICLE_SOURCES = ("generated", "explicit")
@@ -183,38 +188,9 @@ class DomainConfig:
         return tuple(u - lo for u, lo in zip(self.upper, self.lower, strict=True))
 
 
-@dataclass(frozen=True, slots=True)
-class MaterialConfig:
-    """Particle material and contact parameters (the paper's eqs. 13-18).
-
-    Attributes
-    ----------
-    density : float
-        Solid density, kg/m^3, [10, 20000].
-    youngs_modulus : float
-        Young's modulus E, Pa, [1e4, 1e12].
-    poisson_ratio : float
-        Poisson's ratio nu, (0, 0.5).
-    restitution : float
-        Normal coefficient of restitution e, (0, 1].
-    friction : float
-        Particle-particle Coulomb friction coefficient, [0, 2].
-    wall_friction : float
-        Default particle-wall friction coefficient, [0, 2].
-    rolling_friction : float
-        Rolling resistance coefficient, [0, 1]; 0 = off.
-    damping_mapping : str
-        How e maps to the dashpot: ``"paper"`` or ``"hertz"``.
-    """
-
-    density: float = 2650.0
-    youngs_modulus: float = 5e10
-    poisson_ratio: float = 0.33
-    restitution: float = 0.7
-    friction: float = 0.5
-    wall_friction: float = 0.5
-    rolling_friction: float = 0.0
-    damping_mapping: str = "paper"
+#: The keys of ``[material]``: the section is :class:`dem.material.ContactMaterial` itself,
+#: whose fields, defaults, ranges and docs are written once, there.
+MATERIAL_KEYS = tuple(f.name for f in fields(ContactMaterial))
 
 
 @dataclass(frozen=True, slots=True)
@@ -579,7 +555,8 @@ class Scene:
     domain, material, walls, particles, time, neighbours, fluid_properties, coupled, run
         The sections; ``walls`` is a tuple of :class:`WallConfig`, ``particles`` is
         :class:`GeneratedParticles` or :class:`ExplicitParticles` (``particles.source`` tells),
-        ``coupled`` is None unless ``fluid == "coupled"``.
+        ``coupled`` is None unless ``fluid == "coupled"``; ``material`` is the DEM's
+        :class:`dem.material.ContactMaterial`.
     source_path : pathlib.Path or None
         Absolute path of the scene file (not compared).
     """
@@ -589,7 +566,7 @@ class Scene:
     fluid: str
     gravity: Vec3
     domain: DomainConfig
-    material: MaterialConfig
+    material: ContactMaterial
     walls: tuple[WallConfig, ...]
     particles: GeneratedParticles | ExplicitParticles
     time: TimeConfig
@@ -842,19 +819,22 @@ def _read_domain(top: _Table) -> DomainConfig:
     return DomainConfig(lower=lower, upper=upper, periodic_y=periodic_y)
 
 
-def _read_material(top: _Table) -> MaterialConfig:
+def _read_material(top: _Table) -> ContactMaterial:
     t = top.sub("material")
-    t.expect_keys(MaterialConfig.__slots__)
-    friction = t.number("friction", 0.5, 0.0, 2.0)
-    return MaterialConfig(
-        density=t.number("density", 2650.0, 10.0, 20000.0),
-        youngs_modulus=t.number("youngs_modulus", 5e10, 1e4, 1e12),
-        poisson_ratio=t.number("poisson_ratio", 0.33, 0.0, 0.5, lo_open=True, hi_open=True),
-        restitution=t.number("restitution", 0.7, 0.0, 1.0, lo_open=True),
+    t.expect_keys(MATERIAL_KEYS)
+    d = ContactMaterial()  # the defaults
+    friction = t.number("friction", d.friction, 0.0, 2.0)
+    return ContactMaterial(
+        density=t.number("density", d.density, 10.0, 20000.0),
+        youngs_modulus=t.number("youngs_modulus", d.youngs_modulus, 1e4, 1e12),
+        poisson_ratio=t.number(
+            "poisson_ratio", d.poisson_ratio, 0.0, 0.5, lo_open=True, hi_open=True
+        ),
+        restitution=t.number("restitution", d.restitution, 0.0, 1.0, lo_open=True),
         friction=friction,
         wall_friction=t.number("wall_friction", friction, 0.0, 2.0),
-        rolling_friction=t.number("rolling_friction", 0.0, 0.0, 1.0),
-        damping_mapping=t.choice("damping_mapping", DAMPING_MAPPINGS, "paper"),
+        rolling_friction=t.number("rolling_friction", d.rolling_friction, 0.0, 1.0),
+        damping_mapping=t.choice("damping_mapping", DAMPING_MAPPINGS, d.damping_mapping),
     )
 
 
@@ -903,7 +883,7 @@ def _read_wall_material(t: _Table) -> dict:
     return own | {"rigid": rigid}
 
 
-def _read_wall(t: _Table, material: MaterialConfig, domain: DomainConfig) -> WallConfig:
+def _read_wall(t: _Table, material: ContactMaterial, domain: DomainConfig) -> WallConfig:
     kind = t.choice("kind", WALL_KINDS)
     common = ("name", "kind", "friction", "remove_at") + WALL_MATERIAL_KEYS
     specific = ("point", "normal") if kind == "plane" else ("origin", "edge_u", "edge_v")
@@ -957,7 +937,7 @@ def _read_wall(t: _Table, material: MaterialConfig, domain: DomainConfig) -> Wal
     return wall
 
 
-def _read_walls(top: _Table, material: MaterialConfig, domain: DomainConfig):
+def _read_walls(top: _Table, material: ContactMaterial, domain: DomainConfig):
     if not top.has("walls"):
         return ()
     items = top.data["walls"]
@@ -1682,17 +1662,44 @@ def load_scene(path: str | Path) -> Scene:
     except OSError as exc:
         raise SceneError(f"{path}: cannot read the scene file: {exc.strerror or exc}") from None
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise SceneError(f"{path}: not UTF-8 text: {exc}") from None
+    return scene_from_text(text, path)
+
+
+def scene_from_text(text: str, scene_file: str | Path = "<scene>") -> Scene:
+    """Parse scene TOML text, check it and build a Scene (what :func:`load_scene` does after
+    reading the file; the run file's ``scene`` attribute, :func:`scene_text`, reads back here).
+
+    Parameters
+    ----------
+    text : str
+        The TOML text.
+    scene_file : str or pathlib.Path
+        Where the text came from: named in messages (and the folder of relative paths, as
+        for :func:`scene_from_dict`).
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    SceneError
+        TOML syntax error (with line and column), or the first problem
+        :func:`scene_from_dict` finds.
+    """
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{path}: TOML syntax error: {exc}") from None
+        raise SceneError(f"{scene_file}: TOML syntax error: {exc}") from None
     except RecursionError:
         raise SceneError(
-            f"{path}: tables or arrays nested too deeply to read (a scene needs at most 5 "
+            f"{scene_file}: tables or arrays nested too deeply to read (a scene needs at most 5 "
             f"levels, {MAX_DEPTH} are allowed)"
         ) from None
-    return scene_from_dict(data, path)
+    return scene_from_dict(data, scene_file)
 
 
 # --------------------------------------------------------------------------- writing
@@ -1782,7 +1789,7 @@ def scene_to_dict(scene: Scene) -> dict:
         "fluid": scene.fluid,
         "gravity": _vec_list(scene.gravity),
         "domain": _plain(scene.domain, DomainConfig.__slots__),
-        "material": _plain(scene.material, MaterialConfig.__slots__),
+        "material": _plain(scene.material, MATERIAL_KEYS),
         "walls": [_wall_dict(w) for w in scene.walls],
         "particles": _particles_dict(scene.particles),
         "time": _plain(t, TimeConfig.__slots__) | {"dt": "auto" if t.dt is None else t.dt},

@@ -1,8 +1,9 @@
 """The particles.h5 layout lives in dem.particle_file alone, and both sides read it through it.
 
-Post-processing imports the run file module without the DEM engine (no Numba), no other module
-spells the layout's dataset paths, and a file written by the writer reads back identically
-through the DEM side's entry point (:func:`read_particle_file`) and post-processing's
+Post-processing imports the run file module without the DEM engine (no Numba), and of coupling
+only the scene schema it reads the run's scene with; no other module spells the layout's
+dataset paths, and a file written by the writer reads back identically through the DEM side's
+entry point (:func:`read_particle_file`) and post-processing's
 (:class:`postprocess.runfile.RunFile`).
 """
 
@@ -41,11 +42,12 @@ SHAPES = {
 }
 
 
-def _imported_by(statement):
-    """The dem modules and whether Numba are loaded after ``statement``, in a fresh process."""
+def _imported_by(statement, package="dem"):
+    """The modules of ``package`` and whether Numba are loaded after ``statement``, in a fresh
+    process."""
     code = (
         f"import sys; {statement}; import json; print(json.dumps("
-        "[sorted(m for m in sys.modules if m == 'dem' or m.startswith('dem.')), "
+        f"[sorted(m for m in sys.modules if m == {package!r} or m.startswith('{package}.')), "
         "'numba' in sys.modules]))"
     )
     proc = subprocess.run(
@@ -57,8 +59,8 @@ def _imported_by(statement):
         env={**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"},
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
-    dem_modules, numba = json.loads(proc.stdout.splitlines()[-1])
-    return set(dem_modules), numba
+    modules, numba = json.loads(proc.stdout.splitlines()[-1])
+    return set(modules), numba
 
 
 def test_the_run_file_module_is_a_leaf():
@@ -73,6 +75,36 @@ def test_post_processing_imports_no_dem_engine(statement):
     assert not numba, sorted(dem_modules)
     assert RUN_FILE_MODULES <= dem_modules
     assert not dem_modules & {"dem.output", "dem.jit", "dem.quaternion", "dem.vtk_export"}
+
+
+#: What post-processing may load of coupling: the scene schema it reads the run's scene with
+#: (and the NumPy-only drag module whose law names the schema checks against).
+POST_COUPLING_MODULES = {
+    "coupling",
+    "coupling.scene",
+    "coupling.scene.schema",
+    "coupling.scene.toml_write",
+    "coupling.physics",
+    "coupling.physics.drag",
+}
+
+
+@pytest.mark.parametrize(
+    "statement",
+    [
+        "import postprocess.metrics",
+        "import postprocess.cli",
+        # reading a scene through the schema (as the geometry does) loads no more
+        "import postprocess.geometry; from coupling.scene.schema import load_scene; "
+        "load_scene('scenes/quick_gravel.toml')",
+    ],
+)
+def test_post_processing_reads_the_scene_without_the_engines(statement):
+    """Of coupling, post-processing loads the scene schema only: no OpenFOAM side, no Numba."""
+    coupling_modules, numba = _imported_by(statement, "coupling")
+    assert not numba
+    assert coupling_modules <= POST_COUPLING_MODULES, sorted(coupling_modules)
+    assert "coupling.scene.schema" in coupling_modules
 
 
 def _layout_paths_in(path):

@@ -1,7 +1,10 @@
-"""Seeded synthetic particle run files for the post-processing tests (dem.particle_file)."""
+"""Seeded synthetic particle run files for the post-processing tests (dem.particle_file), with
+resolved scenes built and checked through the scene schema (coupling.scene.schema).
+"""
 
 import numpy as np
 
+from coupling.scene.schema import scene_from_dict, scene_text
 from dem.particle_file import ParticleFileWriter
 
 SPHERE = {"sphere": (np.zeros((1, 3)), np.array([0.5]))}
@@ -41,20 +44,52 @@ def scene_toml(
     gate_time=0.0,
     name="synthetic",
     bed_height=0.0,
+    fractions=None,
 ):
-    """A resolved-scene-like TOML text with the keys the post-processing reads."""
+    """The resolved scene text of a synthetic run, built and checked through the scene schema.
 
-    def v(a):
-        return "[" + ", ".join(repr(float(x)) for x in a) + "]"
-
-    return (
-        f'name = "{name}"\ngravity = [0.0, 0.0, -9.81]\n\n[domain]\nlower = {v(domain_lower)}\n'
-        f"upper = {v(domain_upper)}\nperiodic_y = false\n\n"
-        f'[[walls]]\nname = "gate"\nkind = "rectangle"\nremove_at = {float(gate_time)!r}\n\n'
-        f"[particles]\ndiameters = {v(diameters)}\n\n[particles.packing]\n"
-        f"region_lower = {v(region_lower)}\nregion_upper = {v(region_upper)}\n"
-        f"fill_height = {float(fill_height)!r}\nbed_height = {float(bed_height)!r}\n"
-    )
+    A generated block in the packing region (classes ``diameters``, volume fractions
+    ``fractions``, equal shares by default), a floor, an upstream end wall and a gate
+    (a rectangle on the region's front face) removed at ``gate_time``; ``time.end`` 1 s with an
+    output every 0.1 s (the collapse runs' frames). Returns
+    :func:`coupling.scene.schema.scene_text` of the checked Scene: what a driver writes into
+    the run file's ``scene`` attribute.
+    """
+    lo, hi = [float(x) for x in domain_lower], [float(x) for x in domain_upper]
+    r_lo, r_hi = [float(x) for x in region_lower], [float(x) for x in region_upper]
+    d = [float(x) for x in diameters]
+    f = [1.0 / len(d)] * len(d) if fractions is None else [float(x) for x in fractions]
+    walls = [
+        {"name": "floor", "kind": "plane", "point": lo, "normal": [0.0, 0.0, 1.0]},
+        {"name": "upstream_end", "kind": "plane", "point": lo, "normal": [1.0, 0.0, 0.0]},
+        {
+            "name": "gate",
+            "kind": "rectangle",
+            "origin": [r_hi[0], r_lo[1], r_lo[2]],
+            "edge_u": [0.0, r_hi[1] - r_lo[1], 0.0],
+            "edge_v": [0.0, 0.0, r_hi[2] - r_lo[2]],
+            "remove_at": float(gate_time),
+        },
+    ]
+    data = {
+        "name": name,
+        "gravity": [0.0, 0.0, -9.81],
+        "domain": {"lower": lo, "upper": hi, "periodic_y": False},
+        "walls": walls,
+        "particles": {
+            "source": "generated",
+            "diameters": d,
+            "volume_fractions": f,
+            "packing": {
+                "region_lower": r_lo,
+                "region_upper": r_hi,
+                "fill_height": float(fill_height),
+                "bed_height": float(bed_height),
+            },
+        },
+        "time": {"end": 1.0, "output_interval": 0.1},
+    }
+    return scene_text(scene_from_dict(data, f"<synthetic scene {name}>"))
 
 
 def write_run(
@@ -412,7 +447,14 @@ def bed_run(path, centres, diameter, domain_upper, block_upper, fill_height, fra
     """
     n = len(diameter)
     scene = scene_toml(
-        [0, 0, 0], domain_upper, [0, 0, 0], block_upper, fill_height, QUICK_CLASSES, gate_time=0.0
+        [0, 0, 0],
+        domain_upper,
+        [0, 0, 0],
+        block_upper,
+        fill_height,
+        QUICK_CLASSES,
+        gate_time=0.0,
+        fractions=QUICK_FRACTIONS,
     )
     frames = [(t, centres, np.zeros((n, 3)), identity(n)) for t in frame_times]
     return write_run(path, diameter, frames, scene=scene)
@@ -447,6 +489,7 @@ def displaced_block_run(
         QUICK_CLASSES,
         gate_time=0.0,
         name="displaced_block",
+        fractions=QUICK_FRACTIONS,
     )
     frames = []
     for k in range(11):
