@@ -13,7 +13,8 @@ allowed range and raises :class:`CaseParameterError` naming the parameter and th
 * :class:`SlopeCase`: the paper's channel (8 m x 1 m x 3 m, water 3 m, 0.01 m cells);
   x along the channel, y across (centred on 0, or from a given lower corner ``origin``: a
   coupled run's DEM domain), z up; side walls, periodic (cyclic), slip or empty (2-D) sides;
-  an ``atmosphere`` patch on top when the free surface is on.
+  an ``atmosphere`` patch on top when the free surface is on; wall ends, or a velocity
+  ``inlet`` at x = 0 and a pressure ``outlet`` at x = length (a current over a bed).
 * :class:`ColumnCase`: a settling column / packed-bed box with a wall or inlet bottom, a wall,
   slip, outlet or atmosphere top, and an optional fixed porous block (:class:`SolidBlock`).
 * :class:`DamBreakCase`: the dam break of Martin & Moyce (1952), a water column a x n^2 a in
@@ -526,6 +527,7 @@ def _common_parameters(case) -> dict[str, object]:
     params.setdefault("inletVelocity", (0.0, 0.0, 0.0))
     params.setdefault("inletAlphaWater", 1.0)
     params.setdefault("outletPressure", 0.0)
+    params.setdefault("outletVelocityType", "zeroGradient")
     return params
 
 
@@ -607,6 +609,18 @@ class SlopeCase:
         VOF water and air with an ``atmosphere`` patch on top; off: single phase.
     top : str
         Lid without free surface: ``"wall"`` or ``"slip"``.
+    ends : str
+        ``"wall"``: both channel ends are one wall patch ``ends``. ``"inflow"``: a velocity
+        ``inlet`` at the upstream end (x = origin x) and a pressure ``outlet`` at the
+        downstream end (x = origin x + length): the inlet holds U = (inlet_velocity, 0, 0)
+        over its whole face and, with the free surface, alpha.water = 1 on its faces below
+        the water level and 0 above (with none, 1); the outlet holds p_rgh = 0 (the still
+        water level's hydrostatic state), U zeroGradient with backflow held at rest
+        (inletOutlet), alpha.water zeroGradient. The channel starts as plug flow at the
+        inlet velocity.
+    inlet_velocity : float
+        Mean inlet velocity along +x, m s^-1, in (0, 100] with ``ends = "inflow"``; it must
+        be 0 (the default) with wall ends.
     """
 
     kind: ClassVar[str] = "slope"
@@ -620,6 +634,8 @@ class SlopeCase:
     free_surface: bool = True
     top: str = "slip"
     origin: tuple[float, float, float] | None = None
+    ends: str = "wall"
+    inlet_velocity: float = 0.0
     fluid: CaseFluid = field(default_factory=CaseFluid)
     run: RunControl = field(default_factory=RunControl)
     numerics: Numerics = field(default_factory=Numerics)
@@ -639,6 +655,19 @@ class SlopeCase:
         )
         _check_choice(own, "sides", self.sides, tuple(_SIDE_TYPES))
         _check_choice(own, "top", self.top, ("wall", "slip"))
+        _check_choice(own, "ends", self.ends, ("wall", "inflow"))
+        if self.ends == "inflow":
+            _check_real(own, "inlet_velocity", self.inlet_velocity, 0.0, 100.0, lo_open=True)
+            if self.free_surface and self.water_depth <= 0.0:
+                raise CaseParameterError(
+                    f"{own}.ends = 'inflow' with free_surface needs water_depth > 0 "
+                    f"(got {self.water_depth!r}): the inlet would carry air only"
+                )
+        elif self.inlet_velocity != 0.0:
+            raise CaseParameterError(
+                f"{own}.inlet_velocity = {self.inlet_velocity!r} needs ends = 'inflow' "
+                f"(got {self.ends!r})"
+            )
         _check_cells(own, self.cell_counts())
 
     def cell_counts(self) -> tuple[int, int, int]:
@@ -667,6 +696,32 @@ class SlopeCase:
             # the height along -g of the box's move: keeps gh = g . C + |g| hRef per cell
             ref -= sum(gc * (o - p) for gc, o, p in zip(g, lo, paper, strict=True)) / g_norm
         params["hydrostaticRefHeight"] = ref
+        params.update(self._end_parameters(lo, hi, level))
+        return params
+
+    def _end_parameters(self, lo, hi, level: float) -> dict[str, object]:
+        """The ``slopeEnds`` switch and the inlet / outlet entries (``level``: the water
+        level above the floor, m; above the box without free surface)."""
+        params: dict[str, object] = {"slopeEnds": self.ends}
+        # no inlet (or no free surface): an empty box outside the mesh selects no face
+        outside = tuple(low - 2.0 * (h - low) - 1.0 for low, h in zip(lo, hi, strict=True))
+        box_min, box_max = outside, outside
+        if self.ends == "inflow":
+            u = (self.inlet_velocity, 0.0, 0.0)
+            params.update(
+                inletVelocity=u,
+                initialVelocity=u,  # plug flow from the start: no start-up surge
+                inletAlphaWater=0.0 if self.free_surface else 1.0,
+                outletVelocityType="inletOutlet",
+            )
+            if self.free_surface:
+                # the inlet's faces (centres at x = lo[0]) below the level; the faces of the
+                # first cell layer have centres half a cell downstream, outside the box
+                dx = self.length / self.cell_counts()[0]
+                pad = [max(1.0, h - low) for low, h in zip(lo, hi, strict=True)]
+                box_min = (lo[0] - pad[0], lo[1] - pad[1], lo[2] - pad[2])
+                box_max = (lo[0] + 0.25 * dx, hi[1] + pad[1], lo[2] + level)
+        params.update(inletWaterBoxMin=box_min, inletWaterBoxMax=box_max)
         return params
 
 

@@ -397,6 +397,8 @@ class CoupledRun:
             sides="cyclic" if s.domain.periodic_y else "wall",
             free_surface=c.free_surface,
             top="wall",
+            ends="wall" if c.inlet_velocity is None else "inflow",
+            inlet_velocity=0.0 if c.inlet_velocity is None else c.inlet_velocity,
             fluid=CaseFluid(
                 rho_water=fp.density,
                 mu_water=fp.viscosity,

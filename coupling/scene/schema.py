@@ -55,6 +55,11 @@ Decisions written down here:
   a whole number of cells (to :data:`CELL_FIT_TOL` of a cell): the fluid mesh is made of cubes
   of exactly that size, so the checks, the run log and the mesh agree; a size that does not
   divide is refused with the two nearest sizes that do.
+* ``coupled.inlet_velocity`` (absent: closed channel ends) opens the fluid's x ends, a
+  velocity inlet upstream and a pressure outlet downstream; its Courant number at
+  ``fluid_dt`` and ``cell_size`` may not exceed :data:`INLET_COURANT_MAX`, nor the speed
+  ``run.max_speed``, and with a free surface the water level must be above the floor. Absent,
+  it is None and the resolved scene does not list it (its text is as before the key existed).
 * Shape names come from :data:`dem.shape_table.SHAPE_NAMES` (the paper's Table 2, a module
   without Numba, so validation stays fast).
 
@@ -140,6 +145,12 @@ MAX_FRAMES = 1_000_000
 MAX_DEPTH = 16
 #: A cell size fits an extent when ``extent / cell_size`` is this close to a whole number.
 CELL_FIT_TOL = 1e-6
+#: Largest Courant number ``coupled.inlet_velocity * coupled.fluid_dt / coupled.cell_size``:
+#: the coupled case's ``RunControl.max_co`` (:mod:`coupling.foam.case`), above which the
+#: solver's adaptive step would cut its step below ``fluid_dt``.
+INLET_COURANT_MAX = 0.5
+#: Largest inlet velocity, m/s (the fluid case's bound).
+INLET_VELOCITY_MAX = 100.0
 
 Vec3 = tuple[float, float, float]
 
@@ -505,6 +516,14 @@ class CoupledConfig:
         (the drag coefficients) two.
     n_procs : int
         MPI ranks for the fluid, [1, 4096].
+    inlet_velocity : float or None
+        None (default): the fluid's channel ends (x = domain.lower[0] and domain.upper[0])
+        are walls. A number: the mean velocity, m/s, along +x, of a velocity inlet at
+        x = domain.lower[0] (water below ``fluid_properties.water_level``, air above, with
+        ``free_surface``), with a pressure outlet at x = domain.upper[0]; in
+        (0, min(100, run.max_speed)], its Courant number ``inlet_velocity * fluid_dt /
+        cell_size`` at most :data:`INLET_COURANT_MAX`, and with ``free_surface`` the water
+        level above ``domain.lower[2]``. The DEM walls are independent of it.
     """
 
     cell_size: float
@@ -517,6 +536,7 @@ class CoupledConfig:
     eps_min: float = 0.3
     concurrent: bool = False
     n_procs: int = 1
+    inlet_velocity: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -1498,7 +1518,43 @@ def _check_cell_fit(t: _Table, domain: DomainConfig, cell_size: float) -> None:
     )
 
 
-def _read_coupled(top: _Table, fluid: str, domain: DomainConfig, d_max: float):
+def _read_inlet(t: _Table, fluid_dt, cell_size, free_surface, water_level, domain, max_speed):
+    """``coupled.inlet_velocity`` (m/s) checked against its range, the fluid step's Courant
+    limit, ``run.max_speed`` and (with a free surface) the water level; None when absent."""
+    if not t.has("inlet_velocity"):
+        return None
+    hi = min(INLET_VELOCITY_MAX, max_speed)
+    u = t.number("inlet_velocity", lo=0.0, hi=hi, lo_open=True)
+    value = t.data["inlet_velocity"]
+    courant = u * fluid_dt / cell_size
+    if courant > INLET_COURANT_MAX:
+        raise t.error(
+            "inlet_velocity",
+            value,
+            f"Courant number inlet_velocity * fluid_dt / cell_size = {_num(u)} * "
+            f"{_num(fluid_dt)} / {_num(cell_size)} = {courant:.4g} exceeds the fluid solver's "
+            f"limit {_num(INLET_COURANT_MAX)}: lower coupled.fluid_dt to at most "
+            f"{INLET_COURANT_MAX * cell_size / u:.6g} s",
+        )
+    if free_surface and water_level <= domain.lower[2]:
+        raise t.error(
+            "inlet_velocity",
+            value,
+            f"needs water at the inlet: fluid_properties.water_level = {_num(water_level)} "
+            f"must be above the floor domain.lower[2] = {_num(domain.lower[2])} (or set "
+            "free_surface = false)",
+        )
+    return u
+
+
+def _read_coupled(
+    top: _Table,
+    fluid: str,
+    domain: DomainConfig,
+    d_max: float,
+    water_level: float = 0.0,
+    max_speed: float = 50.0,
+):
     if fluid != "coupled":
         if top.has("coupled"):
             raise top.error(
@@ -1525,19 +1581,24 @@ def _read_coupled(top: _Table, fluid: str, domain: DomainConfig, d_max: float):
             'only with mode = "unresolved": resolved forcing needs the bodies\' velocity of '
             "the same step, which a pipelined fluid does not have",
         )
+    fluid_dt = t.number("fluid_dt", 5e-4, 1e-7, 1.0)
+    free_surface = t.flag("free_surface", True)
     return CoupledConfig(
         cell_size=cell_size,
         kernel_width=t.number("kernel_width", 0.0, 0.0, max(domain.extent), lo_open=True)
         if t.has("kernel_width")
         else 3.0 * d_max,
         mode=mode,
-        fluid_dt=t.number("fluid_dt", 5e-4, 1e-7, 1.0),
+        fluid_dt=fluid_dt,
         fluid_steps_per_macro=t.integer("fluid_steps_per_macro", 1, 1, 10_000),
-        free_surface=t.flag("free_surface", True),
+        free_surface=free_surface,
         void_fraction=t.choice("void_fraction", VOID_FRACTION_METHODS, "divided"),
         eps_min=t.number("eps_min", 0.3, 0.05, 0.9),
         concurrent=concurrent,
         n_procs=t.integer("n_procs", 1, 1, 4096),
+        inlet_velocity=_read_inlet(
+            t, fluid_dt, cell_size, free_surface, water_level, domain, max_speed
+        ),
     )
 
 
@@ -1619,6 +1680,8 @@ def scene_from_dict(data: Mapping, scene_file: str | Path = "<scene>") -> Scene:
     walls = _read_walls(top, material, domain)
     run = _read_run(top)
     particles = _read_particles(top, domain, scene_file, run.max_speed)
+    time, neighbours = _read_time(top), _read_neighbours(top)
+    fluid_properties = _read_fluid_properties(top, domain)
     return Scene(
         name=name,
         description=description,
@@ -1628,10 +1691,12 @@ def scene_from_dict(data: Mapping, scene_file: str | Path = "<scene>") -> Scene:
         material=material,
         walls=walls,
         particles=particles,
-        time=_read_time(top),
-        neighbours=_read_neighbours(top),
-        fluid_properties=_read_fluid_properties(top, domain),
-        coupled=_read_coupled(top, fluid, domain, particles.d_max),
+        time=time,
+        neighbours=neighbours,
+        fluid_properties=fluid_properties,
+        coupled=_read_coupled(
+            top, fluid, domain, particles.d_max, fluid_properties.water_level, run.max_speed
+        ),
         run=run,
         source_path=scene_file.absolute(),
     )
