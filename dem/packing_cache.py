@@ -7,7 +7,8 @@ of its time span, fluid or output; the knobs of a speed-against-error study that
 failure from one packed state). The key is a SHA-256 over:
 
 * every argument of the packer: the :class:`dem.packing.RainPacking` (sizes, fractions, seed,
-  region, sets, settling criteria), the shape templates, the contact material, the packing's
+  region, sets, settling criteria), the shape templates (their geometry, not the fit's
+  diagnostics, which hold wall times), the contact material, the packing's
   DEM step, the domain, the walls (the gate included), gravity, periodicity, the neighbour
   skin;
 * the source hash of the kernels (:func:`dem.jit.source_hash`, which covers all of ``dem``),
@@ -82,7 +83,7 @@ def packing_key(packing, templates, material, dt, lower, upper, walls, gravity, 
     h = hashlib.sha256()
     inputs = {
         "packing": packing,
-        "templates": list(templates),
+        "templates": [_template_geometry(t) for t in templates],
         "material": material,
         "dt": float(dt),
         "lower": np.asarray(lower, np.float64),
@@ -98,6 +99,18 @@ def packing_key(packing, templates, material, dt, lower, upper, walls, gravity, 
     }
     _feed(h, inputs)
     return h.hexdigest()
+
+
+def _template_geometry(template):
+    """A clump template's fields but its ``report`` (fit diagnostics with wall times, which
+    differ from process to process and do not change the bodies)."""
+    if dataclasses.is_dataclass(template):
+        return {
+            f.name: getattr(template, f.name)
+            for f in dataclasses.fields(template)
+            if f.name != "report"
+        }
+    return template
 
 
 class PackingCache:

@@ -137,3 +137,30 @@ def test_the_cache_can_be_switched_off(value, monkeypatch):
 
     monkeypatch.setenv("GRAVELFOAM_PACKING_CACHE", value)
     assert packing_cache() is None
+
+
+def test_the_key_of_a_gravel_scene_is_the_same_in_another_process():
+    """Clump templates carry fit diagnostics with wall times: the key must not see them (it
+    did, and no gravel packing was ever reused)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = (
+        "from coupling.scene.schema import load_scene\n"
+        "from coupling.runs.dem_driver import DemRun\n"
+        "from coupling.scene.build import packing_of\n"
+        "from dem.packing_cache import packing_key\n"
+        "s = load_scene('scenes/quick_gravel.toml')\n"
+        "r = DemRun(s, '/nonexistent/never-written')\n"
+        "print(packing_key(packing_of(s, r.shapes), r.shapes.templates, r.material, r.pack_dt,"
+        " s.domain.lower, s.domain.upper, r.walls, s.gravity, s.domain.periodic_y, r._skin()))\n"
+    )
+    root = Path(__file__).resolve().parents[2]
+    keys = {
+        subprocess.run(
+            [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        for _ in range(2)
+    }
+    assert len(keys) == 1 and len(next(iter(keys))) == 64
