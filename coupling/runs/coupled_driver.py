@@ -367,9 +367,10 @@ class CoupledRun:
             scene.material.density,
             fp.density,
             g,
-            self.speed_scale,
+            self._flow_speed_scale(),
             self.dt_macro,
             self.cfg.cell_size,
+            fp.viscosity,
         )
 
     # ------------------------------------------------------------------ messages
@@ -438,6 +439,18 @@ class CoupledRun:
         )
 
     # ------------------------------------------------------------------ checks
+    def _flow_speed_scale(self):
+        """The flow's speed scale for the |grad p| bound, m/s: the bodies' speed scale, the
+        fastest spin's surface speed and the inlet velocity, the largest."""
+        p, speeds = self.scene.particles, [self.speed_scale]
+        if p.source == "explicit" and len(p.diameter):
+            spin = np.sqrt((np.asarray(p.angular_velocity) ** 2).sum(axis=1))
+            speeds.append(float(np.max(spin * 0.5 * np.asarray(p.diameter))))
+        inlet = getattr(self.cfg, "inlet_velocity", None)
+        if inlet is not None:
+            speeds.append(float(inlet))
+        return max(speeds)
+
     def _v_max(self, diameter, velocity):
         """Largest particle speed expected, m/s, from the bodies' diameters (m, (B,)) and
         velocities (m/s, (B, 3)): the faster of the terminal velocity (at most the free fall

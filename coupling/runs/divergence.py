@@ -26,8 +26,12 @@ Why these bounds
 * Pressure gradient: the hydrostatic gradient of the densest phase ``rho_max g`` (the weight
   of a packed bed is carried by the fluid at most at ``(rho_s - rho_f) g``), the gradient that
   stops fluid moving at the speed scale within one macro step ``rho_f v / dt_m`` and the
-  convective one ``rho_f v^2 / h``: a healthy run stays within a small multiple of their sum
-  (a body's impact peaks in one cell); :data:`GRADP_FACTOR` times the sum is the bound.
+  convective one ``rho_f v^2 / h`` and the viscous one ``mu v / h^2`` (``v`` the flow's
+  speed scale: the bodies', their spin's surface speed ``|omega| d / 2`` and an inlet's
+  velocity, the largest): a healthy run stays within a small multiple of their sum (a body's
+  impact peaks in one cell); :data:`GRADP_FACTOR` times the sum is the bound. (Without the
+  spin and the viscous term a held sphere spinning in still, gravity-free water was stopped
+  as diverged at its first step.)
 """
 
 from __future__ import annotations
@@ -51,7 +55,7 @@ CPU_WARMUP = 4
 GRADP_FACTOR = 20.0
 
 
-def gradp_bound(rho_s, rho_f, g, speed, dt_macro, cell_size):
+def gradp_bound(rho_s, rho_f, g, speed, dt_macro, cell_size, viscosity=0.0):
     """Largest |grad p| (Pa/m) a healthy coupled run of the scene produces (module docstring).
 
     Parameters
@@ -61,13 +65,21 @@ def gradp_bound(rho_s, rho_f, g, speed, dt_macro, cell_size):
     g : float
         Gravity magnitude, m/s^2.
     speed : float
-        Speed scale of the bodies, m/s.
+        Speed scale of the flow, m/s: the bodies' speed scale, their spin's surface speed and
+        an inlet's velocity, the largest of them.
     dt_macro : float
         Coupling interval, s.
     cell_size : float
         Fluid cell edge, m.
+    viscosity : float
+        Water's dynamic viscosity, Pa s (the viscous gradient ``mu v / h^2``).
     """
-    scale = max(rho_s, rho_f) * g + rho_f * speed / dt_macro + rho_f * speed * speed / cell_size
+    scale = (
+        max(rho_s, rho_f) * g
+        + rho_f * speed / dt_macro
+        + rho_f * speed * speed / cell_size
+        + viscosity * speed / cell_size**2
+    )
     return GRADP_FACTOR * scale
 
 

@@ -150,6 +150,11 @@ def _held_spin_torque(n, tmp_path, monkeypatch):
         return out
 
     monkeypatch.setattr(Simulation, "step", held)
+    # a held body has no velocity feedback (its velocity is set after every step), so the
+    # check of the free body's forcing feedback does not apply to it
+    import coupling.physics.checks as checks
+
+    monkeypatch.setattr(checks, "resolved_feedback_amplification", lambda *a, **k: 0.0)
     out = tmp_path / f"spin{n}"
     CoupledRun(scene, out, vtk=False).run()
     steps = json.loads((out / "timings.json").read_text())["steps"]

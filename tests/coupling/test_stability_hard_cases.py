@@ -459,3 +459,6 @@ def test_divergence_watch_reversals_and_solver_cpu():
     assert b == pytest.approx(
         20 * (1160 * 9.81 + 1000 * 0.0298 / 0.0413 + 1000 * 0.0298**2 / 0.0025)
     )
+    # with the viscous term mu v / h^2
+    b = gradp_bound(1160.0, 1000.0, 0.0, 0.005, 0.04, 0.0025, viscosity=0.25)
+    assert b == pytest.approx(20 * (1000 * 0.005 / 0.04 + 1000 * 0.005**2 / 0.0025 + 200.0))
