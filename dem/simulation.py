@@ -35,6 +35,7 @@ import numpy as np
 from dem.contact import pair_chunks, pair_elastic_energy, pair_forces
 from dem.integrator import drift, gather_and_kick, kick, place_spheres
 from dem.neighbours import VerletList
+from dem.state import to_user_order
 from dem.walls import wall_candidates, wall_elastic_energy, wall_forces, wall_laws, wall_table
 
 
@@ -382,9 +383,7 @@ class Simulation:
 
     # ----------------------------------------------------------------- user-order views
     def _in_user_order(self, arr):
-        out = np.empty_like(arr)
-        out[self.bodies.body_id] = arr
-        return out
+        return to_user_order(arr, self.bodies.body_id)
 
     @property
     def n_original(self):

@@ -92,6 +92,26 @@ class SphereTable:
         return self.radius.shape[0]
 
 
+def to_user_order(arr, body_id):
+    """A per-body array in internal (sorted) order -> user order.
+
+    Parameters
+    ----------
+    arr : ndarray, shape (B, ...)
+        Row ``k`` belongs to the body of user id ``body_id[k]``.
+    body_id : ndarray, shape (B,)
+        :attr:`Bodies.body_id`.
+
+    Returns
+    -------
+    ndarray, shape (B, ...)
+        Row ``i`` belongs to user body ``i``.
+    """
+    out = np.empty_like(arr)
+    out[body_id] = arr
+    return out
+
+
 def build_bodies(
     position,
     diameter,

@@ -404,16 +404,13 @@ class CoupledFluidForces:
     def apply(self, sim, cell_map, u, grad_p, alpha_water, eps, fluid_acceleration=None):
         """:meth:`loads`, handed to ``sim.set_fluid_loads`` in user order; returns them."""
         loads = self.loads(sim, cell_map, u, grad_p, alpha_water, eps, fluid_acceleration)
+        # imported here: this module is part of the scene schema's (Numba-free) import graph
+        from dem.state import to_user_order
+
         ids = sim.bodies.body_id
-
-        def user(arr):
-            out = np.empty_like(arr)
-            out[ids] = arr
-            return out
-
         sim.set_fluid_loads(
-            force=user(loads["force"]),
-            beta=user(loads["beta"]),
-            fluid_velocity=user(loads["fluid_velocity"]),
+            force=to_user_order(loads["force"], ids),
+            beta=to_user_order(loads["beta"], ids),
+            fluid_velocity=to_user_order(loads["fluid_velocity"], ids),
         )
         return loads

@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from coupling.physics.drag import added_mass_loads, drag_beta, mixture_properties
+from dem.state import to_user_order
 
 
 def submerged_cap_volume(z, radius, level):
@@ -168,16 +169,10 @@ class QuiescentFluid:
         """Compute the loads and hand them to ``sim.set_fluid_loads`` (user order)."""
         loads = self.body_loads(sim)
         ids = sim.bodies.body_id
-
-        def user(arr):
-            out = np.empty_like(arr)
-            out[ids] = arr
-            return out
-
         sim.set_fluid_loads(
-            force=user(loads["force"]),
-            torque=user(loads["torque"]),
-            beta=user(loads["beta"]),
+            force=to_user_order(loads["force"], ids),
+            torque=to_user_order(loads["torque"], ids),
+            beta=to_user_order(loads["beta"], ids),
             fluid_velocity=np.zeros((sim.bodies.n, 3)),
         )
         return loads

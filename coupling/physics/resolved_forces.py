@@ -73,6 +73,8 @@ import math
 
 import numpy as np
 
+from dem.state import to_user_order
+
 #: Growth of the forcing map's spheres, in cells: the mean inward offset of the no-slip
 #: surface of volume-fraction forcing, 2 ln 2 - 1 (module docstring).
 SURFACE_SHIFT = 2.0 * math.log(2.0) - 1.0
@@ -284,7 +286,7 @@ class ResolvedForces:
         ids = np.asarray(body_id)
         if self._targets is None or self._targets[0].shape[0] != ids.shape[0]:
             # first step, or bodies were removed: the inside fluid's velocity stands in
-            u0 = _to_user(cell_map.gather(fields["U"]), ids)
+            u0 = to_user_order(cell_map.gather(fields["U"]), ids)
             self._targets = [u0, u0.copy()]
         alpha_w = np.clip(fields["alpha.water"], 0.0, 1.0)
         rho = cell_map.gather(self.rho_a + (self.rho_w - self.rho_a) * alpha_w)
@@ -293,9 +295,9 @@ class ResolvedForces:
         inertia = (rho * v_f)[:, None] * dv / self.dt_macro
         buoyancy = -(rho * v_b)[:, None] * self.g[None, :]
         self.last = {
-            "forcing": _to_user(forcing, ids),
-            "inertia": _to_user(inertia, ids),
-            "buoyancy": _to_user(buoyancy, ids),
+            "forcing": to_user_order(forcing, ids),
+            "inertia": to_user_order(inertia, ids),
+            "buoyancy": to_user_order(buoyancy, ids),
         }
         return forcing + inertia + buoyancy
 
@@ -344,11 +346,11 @@ class ResolvedForces:
             spin = np.zeros_like(mom)
             ok = np.abs(np.linalg.det(inertia_t)) > 0.0
             spin[ok] = np.linalg.solve(inertia_t[ok], mom[ok][:, :, None])[:, :, 0]
-            self._spins = [_to_user(spin, ids), _to_user(spin, ids)]
+            self._spins = [to_user_order(spin, ids), to_user_order(spin, ids)]
         dw = (self._spins[1] - self._spins[0])[ids]
         inertia = np.einsum("bij,bj->bi", inertia_t, dw) / self.dt_macro
-        self.last["torque_forcing"] = _to_user(forcing, ids)
-        self.last["torque_inertia"] = _to_user(inertia, ids)
+        self.last["torque_forcing"] = to_user_order(forcing, ids)
+        self.last["torque_inertia"] = to_user_order(inertia, ids)
         return forcing + inertia
 
     def history_state(self):
@@ -379,16 +381,10 @@ class ResolvedForces:
         """Record the body velocities (and angular velocities) sent this macro step, in
         internal order."""
         ids = np.asarray(body_id)
-        v = _to_user(np.asarray(velocity, dtype=np.float64), ids)
+        v = to_user_order(np.asarray(velocity, dtype=np.float64), ids)
         same = self._targets is not None and self._targets[1].shape == v.shape
         self._targets = [self._targets[1] if same else v, v]
         w = np.zeros_like(v) if angular_velocity is None else angular_velocity
-        w = _to_user(np.asarray(w, dtype=np.float64), ids)
+        w = to_user_order(np.asarray(w, dtype=np.float64), ids)
         same = self._spins is not None and self._spins[1].shape == w.shape
         self._spins = [self._spins[1] if same else w, w]
-
-
-def _to_user(arr, body_id):
-    out = np.empty_like(arr)
-    out[body_id] = arr
-    return out

@@ -24,13 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coupling.physics.void_fraction import EpsFloorResult, body_volumes
-
-
-def to_user(arr, body_id):
-    """Per-body array in internal body order (``body_id`` (B,)) -> user order."""
-    out = np.empty_like(arr)
-    out[body_id] = arr
-    return out
+from dem.state import to_user_order
 
 
 @dataclass
@@ -91,7 +85,7 @@ class UnresolvedExchange:
         loads = self.forces.apply(
             sim, received.cell_map, f["U"], f["gradp"], f["alpha.water"], received.eps
         )
-        return to_user(loads["beta_drag"], sim.bodies.body_id), {}
+        return to_user_order(loads["beta_drag"], sim.bodies.body_id), {}
 
     def solid_fields(self, sim, vf, floor, us, velocity, angular_velocity=None):
         """The message's solid fraction and solid velocity: the map's floored ``floor``
@@ -141,7 +135,9 @@ class ResolvedExchange:
         lever = rf.lever(vf, sim)
         torque = rf.torque(fmap, forced, lever, ids, fields)
         sim.set_fluid_loads(
-            force=to_user(force, ids), torque=to_user(torque, ids), beta=np.zeros(sim.bodies.n)
+            force=to_user_order(force, ids),
+            torque=to_user_order(torque, ids),
+            beta=np.zeros(sim.bodies.n),
         )
         record = {
             "resolved_force": [float(x) for x in force.sum(axis=0)],
