@@ -7,7 +7,24 @@ Three numbers are checked against the macro step ``dt_m = fluid_dt * fluid_steps
   (Schiller-Naumann), ``Re`` at the isolated terminal slip velocity;
 * the particle Courant number ``C = v_max dt_m / h``;
 * the cell/particle size ratio ``h / d`` (unresolved: cells of at least about 3 d, so that the
-  void fraction of a cell averages over particles; resolved: at least 8 cells per d).
+  void fraction of a cell averages over particles, or grain-sized cells with a smoothing
+  kernel of at least 2 d, below; resolved: at least 8 cells per d).
+
+Grain-sized cells (unresolved)
+------------------------------
+A slope of 40-120 mm grains cannot afford cells of 3 d_max. With the ``kernel`` void fraction
+the solid fraction, drag and interpolation are filtered over the kernel, not the cell, and
+the cell only has to resolve the kernel. Measured against the coarse-cell reference of the
+same cases (``tests/coupling/test_validation_grain_sized_cells.py``,
+``docs/coupling_validation.md``): hindered settling of a suspension within 1.3 % of
+Richardson-Zaki at cells of 0.46-1.16 d and kernels of 2.4-3.5 d (the reference, 5.5 d
+cells: 1.1 %); a packed bed's whole-bed pressure drop within 3.5 % of Ergun at cells of
+0.5-1 d and kernels of 2-3 d, its core gradient within 2 % (the reference: 0.9 %). A
+kernel of 1.4-1.5 d is outside it (settling +6.8 %, bed drop +11 %, core +13 %: the
+filtered field still resolves the grains), and so is the per-sphere ``divided`` map at cells
+of one d (bed drop +48 %, core +125 %). The check therefore accepts, besides cells of
+:data:`UNRESOLVED_CELLS_PER_D` d_max, a kernel of at least :data:`KERNEL_MIN_D` d_max on
+cells no wider than half the kernel, and names the measured error otherwise.
 
 Which case must be an error, and why
 ------------------------------------
@@ -103,6 +120,11 @@ COURANT_ERROR = 1.0
 COURANT_WARN = 0.5
 #: Unresolved coupling wants cells at least this many particle diameters wide.
 UNRESOLVED_CELLS_PER_D = 3.0
+#: Grain-sized cells: the kernel void fraction is validated for kernels at least this many
+#: largest diameters wide ...
+KERNEL_MIN_D = 2.0
+#: ... on cells no wider than this fraction of the kernel.
+KERNEL_MAX_CELL = 0.5
 #: Resolved coupling wants at least this many cells per particle diameter.
 RESOLVED_CELLS_PER_D = 8.0
 #: Largest model growth factor per macro step of the resolved feedback that passes (the
@@ -360,6 +382,8 @@ def check_coupling(
     drag_law,
     g=9.81,
     wall_factor=1.0,
+    void_fraction=None,
+    kernel_width=None,
 ):
     """All checks of a coupled scene; returns a list of :class:`Finding`.
 
@@ -388,6 +412,11 @@ def check_coupling(
     wall_factor : float
         Resolved mode: terminal velocity in the scene's box over the unbounded one, (0, 1]
         (the walls' extra drag shortens the response time of the resolved feedback).
+    void_fraction : str, optional
+        Unresolved mode: the scene's ``coupled.void_fraction`` (``"kernel"`` with
+        ``kernel_width`` makes grain-sized cells acceptable; module docstring).
+    kernel_width : float, optional
+        The kernel's support diameter, m.
     """
     out = []
     tau = response_time(d_min, rho_s, rho_f, mu, g=g)
@@ -479,14 +508,51 @@ def check_coupling(
         )
         out.append(Finding("size_ratio", level, cells, RESOLVED_CELLS_PER_D, msg))
     else:
-        ratio = cell_size / d_max
-        level = "warning" if ratio < UNRESOLVED_CELLS_PER_D else "ok"
+        out.append(_unresolved_size_finding(cell_size, d_max, void_fraction, kernel_width))
+    return out
+
+
+def _unresolved_size_finding(cell_size, d_max, void_fraction, kernel_width):
+    """The size-ratio finding of unresolved coupling (module docstring: grain-sized cells)."""
+    ratio = cell_size / d_max
+    if ratio >= UNRESOLVED_CELLS_PER_D:
         msg = (
             f"unresolved coupling: cell / largest diameter = {ratio:.3g} "
-            f"(needs >~ {UNRESOLVED_CELLS_PER_D:g})"
+            f"(>= {UNRESOLVED_CELLS_PER_D:g})"
         )
-        out.append(Finding("size_ratio", level, ratio, UNRESOLVED_CELLS_PER_D, msg))
-    return out
+        return Finding("size_ratio", "ok", ratio, UNRESOLVED_CELLS_PER_D, msg)
+    head = (
+        f"unresolved coupling: cell / largest diameter = {ratio:.3g} (< {UNRESOLVED_CELLS_PER_D:g})"
+    )
+    if void_fraction != "kernel" or kernel_width is None:
+        msg = (
+            f"{head} with the {void_fraction!r} void fraction: measured at cells of one d, a "
+            'packed bed\'s pressure drop 48 % above Ergun; use void_fraction = "kernel" with '
+            f"kernel_width >= {KERNEL_MIN_D:g} d_max = {KERNEL_MIN_D * d_max:.3g} m"
+        )
+        return Finding("size_ratio", "warning", ratio, UNRESOLVED_CELLS_PER_D, msg)
+    width = kernel_width / d_max
+    if width < KERNEL_MIN_D:
+        msg = (
+            f"{head}; kernel_width {kernel_width:.3g} m = {width:.3g} d_max is below the "
+            f"validated {KERNEL_MIN_D:g} d_max = {KERNEL_MIN_D * d_max:.3g} m (measured at 1.4-1.5 "
+            "d: settling 7 % and a packed bed's drop 11 % off their coarse-cell values)"
+        )
+        return Finding("size_ratio", "warning", width, KERNEL_MIN_D, msg)
+    if cell_size > KERNEL_MAX_CELL * kernel_width:
+        msg = (
+            f"{head}; cell_size {cell_size:.3g} m exceeds {KERNEL_MAX_CELL:g} x kernel_width = "
+            f"{KERNEL_MAX_CELL * kernel_width:.3g} m: the kernel is not resolved by the mesh "
+            "(validated: cells of at most half the kernel)"
+        )
+        return Finding("size_ratio", "warning", cell_size / kernel_width, KERNEL_MAX_CELL, msg)
+    msg = (
+        f"{head}, kernel_width {kernel_width:.3g} m = {width:.3g} d_max (>= {KERNEL_MIN_D:g}) on "
+        f"cells of {cell_size / kernel_width:.3g} kernel (<= {KERNEL_MAX_CELL:g}): the validated "
+        "grain-sized-cell regime (settling and packed-bed drop within 3.5 % of the coarse-cell "
+        "reference)"
+    )
+    return Finding("size_ratio", "ok", width, KERNEL_MIN_D, msg)
 
 
 def report_findings(findings, log=None):

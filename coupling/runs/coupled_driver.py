@@ -485,6 +485,8 @@ class CoupledRun:
             drag_law=fp.drag_law,
             g=float(np.linalg.norm(s.gravity)),
             wall_factor=self._wall_factor(float(d.min())),
+            void_fraction=self.cfg.void_fraction,
+            kernel_width=self.cfg.kernel_width,
         )
 
     def _wall_factor(self, d):

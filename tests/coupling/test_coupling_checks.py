@@ -179,3 +179,25 @@ def test_courant_above_one_is_an_error_and_resolved_size_rule():
     assert f.level == "ok" and f.value == pytest.approx(10.0)
     f = {f.name: f for f in check_coupling(**dict(res, cell_size=0.01))}["size_ratio"]
     assert f.level == "warning" and f.value == pytest.approx(4.0)
+
+
+def test_grain_sized_cells_pass_only_with_a_validated_kernel():
+    """Cells below 3 d_max: accepted with a kernel of >= 2 d_max on cells of <= half of it (the
+    measured regime, test_validation_grain_sized_cells.py); otherwise a warning naming the
+    measured error and the kernel width that would pass."""
+
+    def size(**kw):
+        return {f.name: f for f in check_coupling(**dict(_GRAVEL, **kw))}["size_ratio"]
+
+    default = size(cell_size=0.1, void_fraction="kernel", kernel_width=0.24)  # make case's
+    assert default.level == "ok" and "validated grain-sized-cell regime" in default.message
+    assert default.value == pytest.approx(2.0)
+    narrow = size(cell_size=0.1, void_fraction="kernel", kernel_width=0.2)
+    assert narrow.level == "warning" and "below the validated 2 d_max = 0.24 m" in narrow.message
+    coarse = size(cell_size=0.15, void_fraction="kernel", kernel_width=0.24)
+    assert coarse.level == "warning" and "not resolved by the mesh" in coarse.message
+    divided = size(cell_size=0.1, void_fraction="divided")
+    assert divided.level == "warning" and "48 % above Ergun" in divided.message
+    assert "kernel_width >= 2 d_max = 0.24 m" in divided.message
+    big = size(cell_size=0.36, void_fraction="divided")
+    assert big.level == "ok" and big.value == pytest.approx(3.0)

@@ -92,12 +92,18 @@ def richardson_zaki(phi, exponent=rowe_exponent):
     return w * (1.0 - phi) ** exponent(re)
 
 
-def suspension_scene(phi, end=0.04, seed=SEED):
-    """The column holding a jittered lattice suspension of solid fraction ``phi``."""
+def suspension_scene(phi, end=0.04, seed=SEED, cells_per_block=1, kernel_blocks=2.0):
+    """The column holding a jittered lattice suspension of solid fraction ``phi``.
+
+    The column is ``N_SIDE`` lattice spacings ``a`` wide; a block of ``LAYERS_PER_CELL`` a is
+    cut into ``cells_per_block`` cells per axis, and the kernel is ``kernel_blocks`` blocks
+    wide (default: one cell across, a kernel of two cells). Returns the scene, the block edge
+    (m) and the column height (m).
+    """
     a = D * (math.pi / (6.0 * phi)) ** (1.0 / 3.0)  # lattice spacing
     width = N_SIDE * a
-    cell = LAYERS_PER_CELL * a
-    height = (N_LAYERS // LAYERS_PER_CELL + 2) * cell  # two clear cells on top
+    block = LAYERS_PER_CELL * a
+    height = (N_LAYERS // LAYERS_PER_CELL + 2) * block  # two clear blocks on top
     rng = np.random.default_rng(seed)
     jitter = 0.2 * (a - D)
     bodies = []
@@ -136,25 +142,28 @@ def suspension_scene(phi, end=0.04, seed=SEED):
         },
         "coupled": {
             "mode": "unresolved",
-            "cell_size": cell,
+            "cell_size": block / cells_per_block,
             "fluid_dt": 2.5e-4,
             "fluid_steps_per_macro": 1,
             "free_surface": False,
             "void_fraction": "kernel",
-            "kernel_width": 2.0 * cell,
+            "kernel_width": kernel_blocks * block,
             "eps_min": 0.3,
         },
     }
-    return scene_from_dict(data, Path(__file__)), cell, height
+    return scene_from_dict(data, Path(__file__)), block, height
 
 
-def settling_velocity(root, phi):
+def settling_velocity(root, phi, cells_per_block=1, kernel_blocks=2.0):
     """Mean vz (m/s) of the spheres in the column's middle, 20-40 ms; and the wall time."""
     from dem.output import read_particle_file
 
-    scene, cell, height = suspension_scene(phi)
+    scene, cell, height = suspension_scene(
+        phi, cells_per_block=cells_per_block, kernel_blocks=kernel_blocks
+    )
     t0 = time.monotonic()
-    h5 = ClosedColumnRun(scene, root / f"phi{phi:g}", vtk=False).run()
+    name = f"phi{phi:g}_n{cells_per_block}_k{kernel_blocks:g}"
+    h5 = ClosedColumnRun(scene, root / name, vtk=False).run()
     wall = time.monotonic() - t0
     part = read_particle_file(h5)
     late = part.time >= 0.02 - 1e-12
@@ -197,3 +206,31 @@ def test_hindrance_grows_with_concentration(velocities):
     v = [-velocities[phi][0] for phi in PHIS]
     assert v[0] > v[1] > v[2] > 0.0
     assert v[0] / v[2] == pytest.approx((0.9 / 0.7) ** 4.64, rel=0.10)
+
+
+# ------------------------------------------------------------------ grain-sized cells (issue 17)
+#: (phi, cells per block, kernel in blocks) of the grain-sized cells: cell / d = 0.92 and
+#: 0.46 (phi 0.2), 0.80 (phi 0.3), kernel 2.76 d and 2.41 d.
+GRAIN_SIZED = ((0.2, 6, 0.5), (0.2, 12, 0.5), (0.3, 6, 0.5))
+
+
+@pytest.mark.openfoam
+@pytest.mark.parametrize(("phi", "cells", "kernel"), GRAIN_SIZED)
+def test_grain_sized_cells_settle_as_the_coarse_cells(
+    velocities, solver_built, tmp_path, phi, cells, kernel
+):
+    """Cells of 0.46-0.92 d with a kernel of 2.4-2.8 d (the slope's regime): the suspension
+    settles at the coarse-cell speed within 2 % and at Richardson-Zaki's within 3 % (measured:
+    +1.0 / +0.8 % at phi = 0.2 and +1.3 % at phi = 0.3, the 5.5 d / 4.8 d cells: +1.1 / +1.4 %)."""
+    v, _ = settling_velocity(tmp_path, phi, cells, kernel)
+    assert v == pytest.approx(velocities[phi][0], rel=0.02)
+    assert -v == pytest.approx(richardson_zaki(phi), rel=0.03)
+
+
+@pytest.mark.openfoam
+def test_a_kernel_of_under_two_diameters_is_outside_the_regime(solver_built, tmp_path):
+    """A kernel of 1.38 d on cells of 0.92 d settles measurably fast (+6.8 %): the filtered
+    solid fraction still sees single grains, which is why the coupling checks ask for a kernel
+    of at least 2 d_max (coupling.physics.checks.KERNEL_MIN_D)."""
+    v, _ = settling_velocity(tmp_path, 0.2, 6, 0.25)
+    assert -v / richardson_zaki(0.2) - 1.0 > 0.04

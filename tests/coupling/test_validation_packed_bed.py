@@ -134,11 +134,25 @@ def wen_yu_minimum_fluidisation():
     return (math.sqrt(33.7**2 + 0.0408 * ar) - 33.7) * MU / (RHO * D)
 
 
-def bed_scene(end, n_layers=N_LAYERS, fluid_dt=2.5e-4, steps_per_macro=1):
-    """The lattice bed scene, ``end`` s long, ``n_layers`` layers high, fluid step ``fluid_dt``."""
+def bed_scene(
+    end,
+    n_layers=N_LAYERS,
+    fluid_dt=2.5e-4,
+    steps_per_macro=1,
+    cell=CELL,
+    void_fraction="divided",
+    kernel_width=None,
+    shift=0.0,
+):
+    """The lattice bed scene, ``end`` s long, ``n_layers`` layers high, fluid step ``fluid_dt``.
+
+    ``cell`` (m) is the fluid cell (the column stays ``CELL`` wide), ``void_fraction`` and
+    ``kernel_width`` (m) the map, ``shift`` (m) raises the floor and the bed off the cell faces.
+    """
+    floor = FLOOR + shift
     bodies = [
         {
-            "position": [(i + 0.5) * LATTICE, (j + 0.5) * LATTICE, FLOOR + (k + 0.5) * LATTICE],
+            "position": [(i + 0.5) * LATTICE, (j + 0.5) * LATTICE, floor + (k + 0.5) * LATTICE],
             "diameter": D,
         }
         for k in range(n_layers)
@@ -146,7 +160,7 @@ def bed_scene(end, n_layers=N_LAYERS, fluid_dt=2.5e-4, steps_per_macro=1):
         for i in range(N_SIDE)
     ]
     walls = [
-        {"name": "floor", "kind": "plane", "point": [0, 0, FLOOR], "normal": [0, 0, 1]},
+        {"name": "floor", "kind": "plane", "point": [0, 0, floor], "normal": [0, 0, 1]},
         {"name": "x0", "kind": "plane", "point": [0, 0, 0], "normal": [1, 0, 0]},
         {"name": "x1", "kind": "plane", "point": [CELL, 0, 0], "normal": [-1, 0, 0]},
         {"name": "y0", "kind": "plane", "point": [0, 0, 0], "normal": [0, 1, 0]},
@@ -176,14 +190,16 @@ def bed_scene(end, n_layers=N_LAYERS, fluid_dt=2.5e-4, steps_per_macro=1):
         },
         "coupled": {
             "mode": "unresolved",
-            "cell_size": CELL,
+            "cell_size": cell,
             "fluid_dt": fluid_dt,
             "fluid_steps_per_macro": steps_per_macro,
             "free_surface": False,
-            "void_fraction": "divided",
+            "void_fraction": void_fraction,
             "eps_min": 0.3,
         },
     }
+    if kernel_width is not None:
+        data["coupled"]["kernel_width"] = kernel_width
     return scene_from_dict(data, Path(__file__))
 
 
@@ -197,7 +213,16 @@ DT_SERIES = ((1e-3, 1), (1e-4, 10), (1e-5, 100))
 DT_FRACTION = 0.6
 
 
-def run_bed(root, u_s, end, average_from, n_layers=N_LAYERS, fluid_dt=2.5e-4, steps_per_macro=1):
+def run_bed(
+    root,
+    u_s,
+    end,
+    average_from,
+    n_layers=N_LAYERS,
+    fluid_dt=2.5e-4,
+    steps_per_macro=1,
+    **grid,
+):
     """Run the bed at ``u_s`` (m/s) and return its time-averaged pressures.
 
     Parameters
@@ -215,6 +240,8 @@ def run_bed(root, u_s, end, average_from, n_layers=N_LAYERS, fluid_dt=2.5e-4, st
         Fluid time step, s.
     steps_per_macro : int
         Fluid steps per coupling interval.
+    **grid
+        ``cell``, ``void_fraction``, ``kernel_width``, ``shift`` of :func:`bed_scene`.
 
     Returns
     -------
@@ -223,30 +250,37 @@ def run_bed(root, u_s, end, average_from, n_layers=N_LAYERS, fluid_dt=2.5e-4, st
         p_rgh of the bottom cell minus the top cell), ``bed_drop`` (Pa, p_rgh of the clear
         cell below the bed minus the clear cell above it: the whole bed with both faces),
         all averaged over the macro steps from ``average_from`` s on; ``lift`` (m, the
-        bed's mean rise), ``wall_s``.
+        bed's mean rise), ``wall_s``; ``profile`` ((nz,) the averaged p_rgh of each layer of
+        cells, Pa) and ``z`` ((nz,) their heights, m).
     """
     from coupling.foam.exchange import ExchangeChannel
     from dem.output import read_particle_file
 
-    z = (np.arange(round(HEIGHT / CELL)) + 0.5) * CELL
+    cell = grid.get("cell", CELL)
+    nz = round(HEIGHT / cell)
+    z = (np.arange(nz) + 0.5) * cell
     p_rgh = []
     real = ExchangeChannel.read_step
 
     def read_step(self, step, timeout, peer=None):
         header, fields = real(self, step, timeout, peer)
         if self.folder.name == "to_dem" and header.time >= average_from - 1e-12:
-            p_rgh.append(fields["p"] - RHO * G_ACC * (HEIGHT - z))
+            layers = fields["p"].reshape(nz, -1).mean(axis=1)  # x fastest, then y, then z
+            p_rgh.append(layers - RHO * G_ACC * (HEIGHT - z))
         return header, fields
 
     t0 = time.monotonic()
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(ExchangeChannel, "read_step", read_step)
-        scene = bed_scene(end, n_layers, fluid_dt, steps_per_macro)
-        out = root / f"u{u_s:.5f}_n{n_layers}_dt{fluid_dt:g}"
+        scene = bed_scene(end, n_layers, fluid_dt, steps_per_macro, **grid)
+        tag = "".join(f"_{k}{v}" for k, v in sorted(grid.items()))
+        out = root / f"u{u_s:.5f}_n{n_layers}_dt{fluid_dt:g}{tag}"
         run = ColumnRun(scene, out, inlet_velocity=u_s, vtk=False)
         h5 = run.run()
     wall = time.monotonic() - t0
     mean = np.mean(p_rgh, axis=0)
+    if grid:
+        return {"profile": mean, "z": z, "wall_s": wall, "n_samples": len(p_rgh)}
     below = round(FLOOR / CELL) - 1  # the clear cells next to the bed faces
     above = below + 1 + math.ceil(n_layers * LATTICE / CELL - 1e-9)
     core = CORE_CELLS if n_layers == N_LAYERS else slice(below + 2, above - 1)
@@ -364,3 +398,61 @@ def test_fluidised_bed_carries_its_weight(bed_runs, fraction):
     # a plateau: the fixed bed would need 1.5 (U = 1.4 U_mf) to 2.2 (1.8 U_mf) times as much
     fixed = ergun_gradient(fraction * ergun_minimum_fluidisation()) * (BED_TOP - FLOOR)
     assert fixed > 1.5 * weight
+
+
+# ------------------------------------------------------------------ grain-sized cells (issue 17)
+#: (cell / d, kernel width / d) of the grain-sized cells validated against the coarse cells.
+GRAIN_SIZED = ((1.0, 2.0), (1.0, 3.0), (0.5, 3.0))
+#: The bed raised by this fraction of d so that its faces and layers sit off the cell faces.
+GRAIN_SHIFT = 0.37 * LATTICE
+
+
+def grain_sized_bed(root, cell_d, kernel_d=None, void_fraction="kernel"):
+    """The fixed bed at 0.6 U_mf on cells of ``cell_d`` d (kernel ``kernel_d`` d): the drop
+    across the whole bed (clear water 2.4 mm below it to clear water 6 mm above it, p_rgh
+    interpolated) and the core gradient (cells more than 8 d inside either face), each over
+    Ergun's."""
+    u_s = 0.6 * ergun_minimum_fluidisation()
+    kernel = None if kernel_d is None else kernel_d * D
+    r = run_bed(
+        root,
+        u_s,
+        end=0.03,
+        average_from=0.015,
+        cell=cell_d * LATTICE,
+        void_fraction=void_fraction,
+        kernel_width=kernel,
+        shift=GRAIN_SHIFT,
+    )
+    z, p = r["z"], r["profile"]
+    bottom = FLOOR + GRAIN_SHIFT
+    top = bottom + N_LAYERS * LATTICE
+    drop = np.interp(FLOOR - 2e-3, z, p) - np.interp(top + 6e-3, z, p)
+    core = (z > bottom + 8 * LATTICE) & (z < top - 8 * LATTICE)
+    slope = -np.polyfit(z[core], p[core], 1)[0]
+    return drop / (ergun_gradient(u_s) * N_LAYERS * LATTICE), slope / ergun_gradient(u_s)
+
+
+@pytest.mark.openfoam
+@pytest.mark.parametrize(("cell_d", "kernel_d"), GRAIN_SIZED)
+def test_grain_sized_cells_with_a_kernel_keep_ergun(solver_built, tmp_path, cell_d, kernel_d):
+    """Cells of 0.5-1 d with a kernel of 2-3 d (the slope's regime: 0.1 m cells for 40-120 mm
+    grains): the whole-bed drop within 5 % of Ergun and the core gradient within 3 %, as on
+    the 4 d cells above (measured: drop -2.1 / -3.2 / -2.9 %, core +1.4 / +1.5 / +1.5 %;
+    the kernel smears the two faces over its width, and Ergun's (1 - eps)^2 / eps^3 is convex,
+    so the error grows with kernel width over bed height: here 2-3 d over 32 d)."""
+    drop, core = grain_sized_bed(tmp_path, cell_d, kernel_d)
+    assert drop == pytest.approx(1.0, abs=0.05)
+    assert core == pytest.approx(1.0, abs=0.03)
+
+
+@pytest.mark.openfoam
+def test_grain_sized_cells_without_a_wide_kernel_are_wrong(solver_built, tmp_path):
+    """Outside the regime the coupling checks accept: the per-sphere ``divided`` map on cells
+    of one d (cells alternate between nearly full and nearly empty of solid: the core drag
+    was +125 % in one run, which lifts the bed at 0.6 U_mf, so the drop then reads -55 % or
+    +48 % by when it lifts), and a kernel of 1.5 d on cells of 0.5 d (drop +11 %, core +13 %)."""
+    drop, core = grain_sized_bed(tmp_path, 1.0, void_fraction="divided")
+    assert max(abs(drop - 1.0), abs(core - 1.0)) > 0.2, (drop, core)
+    drop, core = grain_sized_bed(tmp_path, 0.5, 1.5)
+    assert drop > 1.05 and core > 1.05, (drop, core)
