@@ -1,11 +1,14 @@
-"""Command line of the post-processing: ``gravelfoam post DIR [DIR2] [--reference TOML]``.
+"""Command line of the post-processing: ``gravelfoam post DIR [DIR2] [options]``.
 
 :func:`main` takes the arguments after ``post``. Each run folder must hold ``particles.h5``;
 its metrics (``metrics.json``), figures (PNG) and ``report.md`` go to ``DIR/results/``
 (created); a run folder that holds a coupled run's fluid case (``fluid/case.foam``) also
 gets the fluid figure of :mod:`postprocess.fluid`. With two folders (e.g. the spheres run
-and the gravel run) each report also shows the other run's numbers. ``--reference`` names
-the paper's reference TOML (default ``postprocess/paper_results.toml`` (shipped with the
+and the gravel run) each report also shows the other run's numbers. ``--twin TWIN [TWIN2]``
+names the quiescent-water twin of each folder (:mod:`postprocess.twin`; its
+``results/metrics.json`` if it has one, else it is analysed), and each report gets the
+section that sets its metrics beside its twin's. ``--reference`` names the paper's reference
+TOML (default ``postprocess/paper_results.toml`` (shipped with the
 package); a missing file leaves the paper column empty). Returns 0 on success, 2 on a usage
 error or a run file that cannot be read (missing, empty, not HDF5, truncated, foreign, no
 frame: one line ``gravelfoam: error: ...`` naming the file and the problem, and nothing is
@@ -55,6 +58,14 @@ def build_parser():
         default=None,
         help="contact gap of the clusters, m (default 0.1 x smallest diameter)",
     )
+    p.add_argument(
+        "--twin",
+        nargs="+",
+        metavar="TWIN",
+        type=Path,
+        default=None,
+        help="the quiescent-water twin of each run folder, in the same order",
+    )
     p.add_argument("--no-figures", action="store_true", help="write metrics and report only")
     return p
 
@@ -93,6 +104,22 @@ def _fluid_figure(a, out):
     return [name]
 
 
+def _twin_metrics(folder, gap):
+    """The ``metrics.json`` of a twin folder (analysed when it has none)."""
+    import json
+
+    path = folder / RESULTS_DIR / "metrics.json"
+    if path.is_file():
+        with path.open(encoding="utf-8") as f:
+            return json.load(f)
+    print(f"post: analysing the twin {folder / PARTICLE_FILE}", flush=True)
+    a = analyse_run(folder, gap=gap)
+    try:
+        return dict(a.metrics)
+    finally:
+        a.close()
+
+
 def main(argv=None):
     """Run the post-processing.
 
@@ -118,8 +145,16 @@ def main(argv=None):
     if args.gap is not None and not args.gap > 0:
         print("gravelfoam: error: post: --gap must be positive", file=sys.stderr)
         return 2
+    if args.twin is not None and len(args.twin) != len(args.dirs):
+        print(
+            f"gravelfoam: error: post: --twin names {len(args.twin)} folder(s) for "
+            f"{len(args.dirs)} run folder(s): give one twin per run folder",
+            file=sys.stderr,
+        )
+        return 2
     try:
         dirs = [_check_dir(d) for d in args.dirs]
+        twins = [_check_dir(d) for d in args.twin] if args.twin else []
     except _FolderError as exc:
         print(f"gravelfoam: error: post: {exc}", file=sys.stderr)
         return 2
@@ -132,6 +167,13 @@ def main(argv=None):
         )
     analyses = []
     try:
+        twin_metrics = []
+        for d in twins:
+            try:
+                twin_metrics.append(_twin_metrics(d, args.gap))
+            except ParticleFileError as exc:
+                print(f"gravelfoam: error: {exc}", file=sys.stderr)
+                return 2
         for d in dirs:
             print(f"post: analysing {d / PARTICLE_FILE}", flush=True)
             try:
@@ -161,7 +203,12 @@ def main(argv=None):
             if len(analyses) == 2:
                 other = analyses[1 - k]
                 other_figs = (other.folder / RESULTS_DIR, figures[1 - k])
-            write_report(a, out, reference, other, figures[k], other_figs)
+            sections = ()
+            if twin_metrics:
+                from postprocess.twin import pair_section
+
+                sections = pair_section(a.metrics, twin_metrics[k], twins[k])
+            write_report(a, out, reference, other, figures[k], other_figs, sections)
             print(f"post: wrote {out / 'metrics.json'} and {out / 'report.md'}", flush=True)
     finally:
         for a in analyses:

@@ -19,6 +19,11 @@ post-processes each run; this module reads their ``results/metrics.json`` and wr
   2 m block on a fixed bed), and whether the difference is larger than the 95 % interval.
   Everything else is shown as "not comparable" with the reason.
 
+Coupled scenes with quiescent-water twins (``twins``): the twins are scenes of the ensemble
+too, and each coupled scene also gets its paired differences to its twin, seed by seed
+(:func:`postprocess.twin.paired_differences`). The spheres-gravel difference is taken
+between the two scenes that are not twins.
+
 A difference inside the interval is written "within uncertainty": it is not a finding.
 """
 
@@ -129,7 +134,7 @@ def _read_metrics(folder):
         return json.load(f)
 
 
-def ensemble(members, reference=None):
+def ensemble(members, reference=None, twins=None):
     """The ensemble summary of scenes run over several seeds.
 
     Parameters
@@ -139,18 +144,26 @@ def ensemble(members, reference=None):
         ``results/metrics.json``).
     reference : dict, optional
         The paper's numbers (:func:`postprocess.report.load_reference`).
+    twins : dict of str to str, optional
+        Coupled scene name to its quiescent twin's name (both in ``members``).
 
     Returns
     -------
     dict
+        ``paired`` (coupled scene name to its twin's name and
+        :func:`postprocess.twin.paired_differences`);
         ``scenes``: per scene ``folders``, ``kind``, ``metrics`` (key to :func:`summarise`
         plus ``paper``, ``paper_note``, ``paper_diff``, ``beyond_uncertainty``) and
         ``tan_window_half_range`` (summary over seeds); ``difference`` (two scenes only): key
         to :func:`_difference` of the second scene minus the first, with ``beyond_uncertainty``.
     """
+    from postprocess.twin import paired_differences
+
     ref = reference or {}
-    out = {"scenes": {}, "difference": None}
+    twins = dict(twins or {})
+    out = {"scenes": {}, "difference": None, "paired": {}}
     summaries = []
+    twin_names = set(twins.values())
     for name, folders in members.items():
         runs = [_read_metrics(f) for f in folders]
         first = runs[0]
@@ -176,7 +189,12 @@ def ensemble(members, reference=None):
         at_rest = [r.get("time_to_rest") is not None for r in runs]
         scene["seeds_at_rest"] = int(sum(at_rest))
         out["scenes"][name] = scene
-        summaries.append(scene)
+        if name not in twin_names:
+            summaries.append(scene)
+    for name, twin in twins.items():
+        coupled = [_read_metrics(f) for f in members[name]]
+        still = [_read_metrics(f) for f in members[twin]]
+        out["paired"][name] = {"twin": twin, "differences": paired_differences(coupled, still)}
     if len(summaries) == 2:
         a, b = summaries
         diff = {}
@@ -211,7 +229,11 @@ def _verdict(flag):
 
 
 def _markdown(summary, root):
+    from postprocess.twin import paired_section
+
+    twin_names = {p["twin"] for p in summary.get("paired", {}).values()}
     names = list(summary["scenes"])
+    pair = [n for n in names if n not in twin_names]
     lines = [
         "# Ensemble over packing seeds",
         "",
@@ -248,7 +270,7 @@ def _markdown(summary, root):
             "",
         ]
     if summary["difference"] is not None:
-        a, b = names
+        a, b = pair
         lines += [
             f"## {b} - {a}",
             "",
@@ -273,10 +295,14 @@ def _markdown(summary, root):
                 f"{'beyond' if r['beyond_uncertainty'] else 'within'} the interval); per seed "
                 "offset: " + ", ".join(_fmt(x) for x in ratios),
             ]
+    if summary.get("paired"):
+        lines += ["", "## Does each scene need the CFD? Coupled against quiescent twins", ""]
+        for name, p in summary["paired"].items():
+            lines += paired_section(name, p["twin"], p["differences"])
     return "\n".join(lines) + "\n"
 
 
-def write_ensemble(root, members, reference=None):
+def write_ensemble(root, members, reference=None, twins=None):
     """Write ``ROOT/ensemble.json`` and ``ROOT/ensemble.md`` (atomically).
 
     Parameters
@@ -286,6 +312,8 @@ def write_ensemble(root, members, reference=None):
         As :func:`ensemble`.
     reference : str or Path, optional
         The paper's reference TOML (default: the shipped one).
+    twins : dict of str to str, optional
+        As :func:`ensemble`.
 
     Returns
     -------
@@ -293,7 +321,7 @@ def write_ensemble(root, members, reference=None):
         ``ROOT/ensemble.md``.
     """
     root = Path(root)
-    summary = ensemble(members, load_reference(reference))
+    summary = ensemble(members, load_reference(reference), twins)
     text = json.dumps(jsonable(summary), indent=1, allow_nan=False)
     write_text_atomic(root / "ensemble.json", text)
     return write_text_atomic(root / "ensemble.md", _markdown(summary, root))

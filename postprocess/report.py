@@ -399,7 +399,9 @@ def _dzdx_definition(m):
     )
 
 
-def write_report(analysis, folder, reference=None, other=None, figures=(), other_figures=None):
+def write_report(
+    analysis, folder, reference=None, other=None, figures=(), other_figures=None, sections=()
+):
     """Write ``report.md`` into ``folder``.
 
     Parameters
@@ -415,6 +417,9 @@ def write_report(analysis, folder, reference=None, other=None, figures=(), other
         Figure file names in ``folder``.
     other_figures : (Path, sequence of str), optional
         The other run's results folder and figure names (linked from this report).
+    sections : sequence of str
+        Markdown lines of further sections, set after the definitions and before the
+        figures (e.g. :func:`postprocess.twin.pair_section`).
 
     Returns
     -------
@@ -469,9 +474,9 @@ def write_report(analysis, folder, reference=None, other=None, figures=(), other
                 f"(paper: {_fmt(paper_ratio)}).",
                 "",
             ]
+    lines += [_definitions(m), ""]
+    lines += list(sections)
     lines += [
-        _definitions(m),
-        "",
         "## Figures",
         "",
     ]

@@ -20,6 +20,14 @@ Ensembles (``--seeds N``): each scene is run N times with packing seeds ``seed, 
 under the names ``<name>_seed<k>``, so the realisation spread of every metric can be measured
 (:mod:`postprocess.ensemble`).
 
+Quiescent twins (default; ``--no-twin`` skips them): every coupled scene with generated
+particles is also run as its twin :func:`quiescent_twin`, the same scene and packing in still
+water (``fluid = "quiescent"``, no ``[coupled]`` section, the same end time), named
+``<name>_quiescent_twin``. The coupled run's report then sets each metric beside the twin's
+(:mod:`postprocess.twin`): the measured answer to "does this scene need the CFD?". Twins are
+queued after every coupled scene, so each finds its packing in the packing cache
+(:mod:`dem.packing_cache`) instead of packing again.
+
 Side by side (``--jobs N``): up to N scenes run at once, each in its own process with
 ``NUMBA_NUM_THREADS = cores // N`` (at least 1) and its output in ``ROOT/logs/<name>.log``;
 the parent prints each run's latest progress line (when it changed) every few seconds and,
@@ -120,6 +128,68 @@ def seeded_scenes(scenes, n_seeds):
                 )
             )
     return out
+
+
+#: Suffix of a coupled scene's quiescent twin.
+TWIN_SUFFIX = "_quiescent_twin"
+
+
+def quiescent_twin(scene):
+    """The coupled ``scene`` in still water: its quiescent twin.
+
+    Everything but the fluid is the scene's own (packing and seed, material, walls, end time,
+    outputs), so the twin starts from the same packed state; the fluid is the quiescent-water
+    model of :mod:`coupling.physics.quiescent` with the scene's water level, densities, drag
+    law and added mass. The DEM step is the scene's: the coupled run shortens it to divide its
+    macro step (to no less than ``(n - 1) / n`` of it, ``n`` DEM steps per macro step), the
+    twin does not, so its frames' times differ by that much.
+
+    Parameters
+    ----------
+    scene : Scene
+        A scene with ``fluid = "coupled"``.
+
+    Returns
+    -------
+    Scene
+        Named ``<name>_quiescent_twin``.
+    """
+    if scene.fluid != "coupled":
+        raise SceneError(f"{scene.name}: fluid = {scene.fluid!r} has no quiescent twin")
+    return dataclasses.replace(
+        scene,
+        name=scene.name + TWIN_SUFFIX,
+        description=f"quiescent-water twin of {scene.name}: {scene.description}",
+        fluid="quiescent",
+        coupled=None,
+    )
+
+
+def has_twin(scene):
+    """Whether ``case`` runs a quiescent twin of ``scene`` (coupled, generated particles)."""
+    return scene.fluid == "coupled" and scene.particles.source == "generated"
+
+
+def with_twins(runs):
+    """``runs`` followed by the quiescent twin of each of them that has one.
+
+    Returns
+    -------
+    list of Scene
+        The runs in their order, then the twins in the same order (so that, side by side, the
+        coupled runs start first and store their packings for their twins).
+    """
+    return list(runs) + [quiescent_twin(s) for s in runs if has_twin(s)]
+
+
+def twin_pairs(jobs):
+    """{folder of a coupled run: folder of its twin} among ``jobs``."""
+    by_name = {j.scene.name: j.folder for j in jobs}
+    return {
+        by_name[name[: -len(TWIN_SUFFIX)]]: folder
+        for name, folder in by_name.items()
+        if name.endswith(TWIN_SUFFIX) and name[: -len(TWIN_SUFFIX)] in by_name
+    }
 
 
 def plan_job(scene, folder, overwrite=False):

@@ -6,14 +6,17 @@
     continues the run in DIR from its last checkpoint (``run.checkpoint_interval``).
 ``gravelfoam run DIR --resume``
     The same, with the scene the run folder holds (``DIR/scene.resolved.toml``).
-``gravelfoam post DIR [DIR2] [--reference TOML]``
-    Post-process run folders (metrics.json, figures, report) into DIR/results.
-``gravelfoam case SCENE... --out ROOT [--jobs N] [--seeds N] [--overwrite]``
+``gravelfoam post DIR [DIR2] [--reference TOML] [--twin TWIN [TWIN2]]``
+    Post-process run folders (metrics.json, figures, report) into DIR/results; ``--twin``
+    sets each run beside its quiescent-water twin (:mod:`postprocess.twin`).
+``gravelfoam case SCENE... --out ROOT [--jobs N] [--seeds N] [--overwrite] [--no-twin]``
     Run each scene into ROOT/<name>, then post-process them side by side. Every scene
     is checked (names distinct, each run set up as far as it can be without writing) before
     the first one runs. Like make, a finished run of the same scene is kept, an unfinished
     one resumes and a changed scene runs again (:mod:`coupling.runs.case`); ``--jobs`` runs
     scenes in parallel processes, ``--seeds`` runs an ensemble of packings of each scene.
+    Each coupled scene also runs as its quiescent-water twin from the same packing (unless
+    ``--no-twin``), and its report says which metrics the fluid changes.
 ``gravelfoam foam SCENE.toml --out DIR [--overwrite | --resume]``
     Generate and run a fluid-only OpenFOAM scene (``[foam_case]``, :mod:`coupling.foam.scene`)
     in DIR/fluid: blockMesh, setFields, (decomposePar,) the solver with progress,
@@ -168,6 +171,10 @@ def _case(args):
         raise SceneError(f"--jobs = {args.jobs}: must be >= 0 (0 = one per core)")
     n_jobs = args.jobs or (os.cpu_count() or 1)
     runs = case.seeded_scenes(scenes, args.seeds)
+    n_main = len(runs)
+    if not args.no_twin:
+        runs = case.with_twins(runs)
+    _refuse_shared_names([s.source_path for s in runs], runs)
     jobs = [case.plan_job(s, args.out / s.name, args.overwrite) for s in runs]
     for job in jobs:
         if job.action != "done":
@@ -194,29 +201,47 @@ def _case(args):
     failed = [c for c in codes if c not in (0, None)]
     if failed:
         return failed[0]
-    groups = case.post_groups(jobs, len(scenes), args.seeds)
+    main_jobs, twin_jobs = jobs[:n_main], jobs[n_main:]
+    twin_of = case.twin_pairs(jobs)
+    n_twin_scenes = len(twin_jobs) // args.seeds
+    groups = case.post_groups(twin_jobs, n_twin_scenes, args.seeds) + case.post_groups(
+        main_jobs, len(scenes), args.seeds
+    )
     if todo or any(not case.report_path(j.folder).is_file() for j in jobs):
         for dirs in groups:
-            status = _post(dirs, args.reference)
+            twins = [twin_of[d] for d in dirs if d in twin_of]
+            status = _post(dirs, args.reference, twins if len(twins) == len(dirs) else None)
             if status != 0:
                 return status
     if args.seeds > 1:
         from postprocess.ensemble import write_ensemble
 
-        members = case.ensemble_members(jobs, scenes, args.seeds)
-        path = write_ensemble(args.out, members, args.reference)
+        members = case.ensemble_members(main_jobs, scenes, args.seeds)
+        twin_members = {
+            name + case.TWIN_SUFFIX: [twin_of[f] for f in folders]
+            for name, folders in members.items()
+            if all(f in twin_of for f in folders)
+        }
+        path = write_ensemble(
+            args.out,
+            {**members, **twin_members},
+            args.reference,
+            twins={name[: -len(case.TWIN_SUFFIX)]: name for name in twin_members},
+        )
         print(f"case: ensemble report {path}")
     for job in jobs:
         print(f"case: report {case.report_path(job.folder)}")
     return 0
 
 
-def _post(dirs, reference):
+def _post(dirs, reference, twins=None):
     from postprocess.cli import main as post_main
 
     argv = [str(d) for d in dirs]
     if reference:
         argv += ["--reference", str(reference)]
+    if twins:
+        argv += ["--twin", *[str(d) for d in twins]]
     return post_main(argv)
 
 
@@ -254,6 +279,14 @@ def main(argv=None):
     )
     post.add_argument("dirs", type=Path, nargs="+", help="run folders (one or two: compared)")
     post.add_argument("--reference", type=Path, help="TOML of the paper's numbers to compare with")
+    post.add_argument(
+        "--twin",
+        type=Path,
+        nargs="+",
+        metavar="TWIN",
+        help="the quiescent-water twin of each run folder, in the same order (its metrics are "
+        "set beside the run's)",
+    )
     case = sub.add_parser(
         "case",
         help="run several scenes into ROOT/<name>, then post-process them together",
@@ -283,6 +316,13 @@ def main(argv=None):
         metavar="N",
         help="run each scene with N packing seeds (seed, seed+1, ...) into ROOT/<name>_seed<s> "
         "and report each metric's mean and standard error over them (default 1)",
+    )
+    case.add_argument(
+        "--no-twin",
+        action="store_true",
+        help="do not run the quiescent-water twin of each coupled scene (by default each "
+        "coupled scene with generated particles also runs in still water from the same "
+        "packing, into ROOT/<name>_quiescent_twin, and its report compares the two)",
     )
     case.add_argument("--reference", type=Path, help="TOML of the paper's numbers to compare with")
     foam = sub.add_parser(
@@ -324,7 +364,7 @@ def _command(args):
                 raise RunFolderError(f"--resume: {scene_path} not found (not a run folder?)")
         return _run_loaded(load_scene(scene_path), out, args.overwrite, args.resume)
     if args.command == "post":
-        return _post(args.dirs, args.reference)
+        return _post(args.dirs, args.reference, args.twin)
     return _case(args)
 
 

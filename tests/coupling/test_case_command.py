@@ -15,7 +15,16 @@ from pathlib import Path
 import pytest
 
 import coupling.runs.cli as cli
-from coupling.runs.case import plan_job, post_groups, seeded_scenes
+from coupling.runs.case import (
+    TWIN_SUFFIX,
+    has_twin,
+    plan_job,
+    post_groups,
+    quiescent_twin,
+    seeded_scenes,
+    twin_pairs,
+    with_twins,
+)
 from coupling.runs.run_folder import MARKER
 from coupling.scene.schema import SceneError, load_scene, scene_digest
 from coupling.scene.toml_write import dumps_toml
@@ -58,8 +67,8 @@ def posts(monkeypatch):
     """Replace the post-processing by a recorder that writes each folder's report."""
     calls = []
 
-    def fake_post(dirs, reference):
-        calls.append([Path(d).name for d in dirs])
+    def fake_post(dirs, reference, twins=None):
+        calls.append([Path(d).name for d in dirs] + [f"twin:{Path(d).name}" for d in twins or ()])
         for d in dirs:
             (Path(d) / "results").mkdir(exist_ok=True)
             (Path(d) / "results" / "report.md").write_text("report\n")
@@ -205,3 +214,88 @@ def test_seeds_of_explicit_bodies_are_refused_before_anything_runs(tmp_path, cap
     code, text = _case(capsys, a, "--out", root, "--seeds", "2")
     assert code == 2 and "no packing seed" in text
     assert not root.exists()
+
+
+COUPLED = {
+    "fluid": "coupled",
+    "fluid_properties": {"water_level": 0.25, "drag_law": "di_felice"},
+    "coupled": {
+        "mode": "unresolved",
+        "cell_size": 0.05,
+        "fluid_dt": 1e-3,
+        "fluid_steps_per_macro": 1,
+        "free_surface": True,
+        "void_fraction": "kernel",
+        "kernel_width": 0.1,
+    },
+}
+
+
+def _coupled_scene(folder: Path, name: str, particles=None, box=False) -> Path:
+    data = copy.deepcopy(DEM)
+    data.update(copy.deepcopy(COUPLED))
+    data["name"] = name
+    if box:  # a 0.2 m x 0.1 m periodic slice with end walls
+        data["domain"] = {"lower": [0, 0, 0], "upper": [0.2, 0.1, 0.2], "periodic_y": True}
+        data["walls"] = data["walls"] + [
+            {"name": "x0", "kind": "plane", "point": [0, 0, 0], "normal": [1, 0, 0]},
+            {"name": "x1", "kind": "plane", "point": [0.2, 0, 0], "normal": [-1, 0, 0]},
+        ]
+        data["fluid_properties"]["water_level"] = 0.15
+    data["particles"] = copy.deepcopy(particles or GENERATED)
+    path = folder / f"{name}.toml"
+    path.write_text(dumps_toml(data))
+    return path
+
+
+def test_the_quiescent_twin_is_the_same_scene_in_still_water(tmp_path):
+    scene = load_scene(_coupled_scene(tmp_path, "wet"))
+    twin = quiescent_twin(scene)
+    assert twin.name == "wet" + TWIN_SUFFIX
+    assert (twin.fluid, twin.coupled) == ("quiescent", None)
+    for field in ("particles", "material", "walls", "time", "domain", "fluid_properties"):
+        assert getattr(twin, field) == getattr(scene, field), field
+    assert has_twin(scene) and not has_twin(twin)
+    explicit = load_scene(_coupled_scene(tmp_path, "x", DEM["particles"]))
+    assert not has_twin(explicit)  # nothing is packed: no packing to share
+    runs = with_twins([scene, twin, explicit])
+    assert [s.name for s in runs] == ["wet", "wet" + TWIN_SUFFIX, "x", "wet" + TWIN_SUFFIX]
+    with pytest.raises(SceneError, match="has no quiescent twin"):
+        quiescent_twin(twin)
+
+    class J:
+        def __init__(self, name):
+            self.scene = type("S", (), {"name": name})
+            self.folder = Path(name)
+
+    pairs = twin_pairs([J("a"), J("b"), J("a" + TWIN_SUFFIX), J("c" + TWIN_SUFFIX)])
+    assert pairs == {Path("a"): Path("a" + TWIN_SUFFIX)}
+
+
+@pytest.mark.openfoam
+def test_case_runs_each_coupled_scene_with_its_twin_from_the_same_packing(
+    solver_built, tmp_path, capsys, posts
+):
+    """The coupled run and its twin start from the same packed bodies; the twin is
+    post-processed first and the coupled run's report is given it; --no-twin skips it."""
+    from dem.particle_file import read_particle_file
+
+    small = dict(GENERATED, packing={"region_lower": [0, 0, 0], "region_upper": [0.2, 0.1, 0.04]})
+    path = _coupled_scene(tmp_path, "wet", small, box=True)
+    root = tmp_path / "root"
+    code, text = _case(capsys, path, "--out", root)
+    assert code == 0, text
+    assert posts == [["wet" + TWIN_SUFFIX], ["wet", "twin:wet" + TWIN_SUFFIX]]
+    wet = read_particle_file(root / "wet" / "particles.h5")
+    still = read_particle_file(root / ("wet" + TWIN_SUFFIX) / "particles.h5")
+    assert wet.position.shape == still.position.shape and wet.position.shape[1] > 5
+    assert (wet.position[0] == still.position[0]).all()
+    # the coupled run shortens the DEM step to divide its macro step (here by 3 %), the twin
+    # keeps the scene's own: the frame times differ by that much
+    assert wet.time == pytest.approx(still.time, rel=0.05)
+    assert not (wet.position[-1] == still.position[-1]).all()  # the fluids differ
+    summary = json.loads((root / "case.json").read_text())
+    assert [r["scene"] for r in summary] == ["wet", "wet" + TWIN_SUFFIX]
+    code, text = _case(capsys, path, "--out", tmp_path / "alone", "--no-twin")
+    assert code == 0, text
+    assert not (tmp_path / "alone" / ("wet" + TWIN_SUFFIX)).exists()

@@ -498,3 +498,28 @@ def displaced_block_run(
         vel = displacement / move_time if 0.0 < t < move_time - 1e-9 else np.zeros((n, 3))
         frames.append((t, centres + f * displacement, vel, identity(n)))
     return write_run(path, diameter, frames, scene=scene)
+
+
+def metrics_runs(root, name, rows):
+    """Run folders ``root/<name>_seed<k>`` holding only ``results/metrics.json`` (one per row).
+
+    Parameters
+    ----------
+    root : pathlib.Path
+    name : str
+    rows : list of dict
+        The metrics of each folder.
+
+    Returns
+    -------
+    list of pathlib.Path
+    """
+    import json
+
+    folders = []
+    for k, m in enumerate(rows):
+        d = root / f"{name}_seed{k}" / "results"
+        d.mkdir(parents=True)
+        (d / "metrics.json").write_text(json.dumps(m))
+        folders.append(d.parent)
+    return folders

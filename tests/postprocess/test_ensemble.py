@@ -38,24 +38,14 @@ def _metrics(kind, tan, runout, block=1.0, bed=0.0, rest=5.0):
     return m
 
 
-def _runs(tmp_path, name, rows):
-    folders = []
-    for k, m in enumerate(rows):
-        d = tmp_path / f"{name}_seed{k}" / "results"
-        d.mkdir(parents=True)
-        (d / "metrics.json").write_text(json.dumps(m))
-        folders.append(d.parent)
-    return folders
-
-
-def test_paper_comparisons_are_like_for_like_and_tested_against_the_interval(tmp_path):
+def test_paper_comparisons_are_like_for_like_and_tested_against_the_interval(tmp_path, syn):
     ref = load_reference()
-    spheres = _runs(
+    spheres = syn.metrics_runs(
         tmp_path,
         "s",
         [_metrics("spheres", t, r) for t, r in ((0.30, 2.4), (0.32, 2.5), (0.31, 2.6))],
     )
-    gravel = _runs(
+    gravel = syn.metrics_runs(
         tmp_path,
         "g",
         [_metrics("gravel", t, r) for t, r in ((0.45, 2.0), (0.47, 2.2), (0.46, 2.1))],
@@ -83,21 +73,21 @@ def test_paper_comparisons_are_like_for_like_and_tested_against_the_interval(tmp
     assert r["beyond_uncertainty"] is False  # 1.484 +- 0.08 holds 1.5
 
 
-def test_a_two_metre_block_on_a_movable_bed_uses_the_papers_movable_bed(tmp_path):
+def test_a_two_metre_block_on_a_movable_bed_uses_the_papers_movable_bed(tmp_path, syn):
     ref = load_reference()
     rows = [_metrics("gravel", 0.5, 4.0 + 0.1 * k, block=2.0, bed=0.2) for k in range(3)]
-    out = ensemble({"g": _runs(tmp_path, "g", rows)}, ref)
+    out = ensemble({"g": syn.metrics_runs(tmp_path, "g", rows)}, ref)
     m = out["scenes"]["g"]["metrics"]
     assert m["runout_tip"]["paper"] == 4.0 and "movable" in m["runout_tip"]["paper_note"]
     assert m["time_to_rest"]["paper"] is None
     assert out["difference"] is None
 
 
-def test_the_ensemble_report_is_written_with_every_seed(tmp_path):
+def test_the_ensemble_report_is_written_with_every_seed(tmp_path, syn):
     rows = [
         _metrics("spheres", 0.30 + 0.01 * k, 2.5, rest=None if k == 2 else 6.0) for k in range(3)
     ]
-    folders = _runs(tmp_path, "s", rows)
+    folders = syn.metrics_runs(tmp_path, "s", rows)
     path = write_ensemble(tmp_path, {"quick_spheres": folders})
     text = path.read_text()
     assert "## quick_spheres (spheres, 3 seeds, 2 at rest)" in text
