@@ -1,5 +1,7 @@
 # gravelfoam: every target installs what it needs, idempotently.
-#   make case   - set up, then generate, run and post-process the default scene pair
+#   make case   - set up, then generate, run and post-process the default scene pair (coupled
+#                 CFD-DEM, each beside its quiescent-water twin)
+#   make case-quiescent - the same pair in quiescent water only, each run to rest
 #   make test   - set up, then run the whole test suite
 #   make bench  - speed-against-error benchmarks (bench/)
 SHELL := /bin/bash
@@ -8,13 +10,14 @@ VENV := .venv
 PY := $(VENV)/bin/python
 VENV_STAMP := $(VENV)/.installed
 SCENES ?= scenes/quick_spheres.toml scenes/quick_gravel.toml
+SCENES_QUIESCENT ?= scenes/quick_spheres_quiescent.toml scenes/quick_gravel_quiescent.toml
 OUT ?= out
 # scenes at once (0 = one per core) and packing seeds per scene (an ensemble when > 1)
 JOBS ?= 0
 SEEDS ?= 1
 PYTEST_ARGS ?=
 
-.PHONY: setup venv openfoam liggghts case test bench bench-dem bench-scaling bench-gpu lint format clean
+.PHONY: setup venv openfoam liggghts case case-quiescent test bench bench-dem bench-scaling bench-gpu lint format clean
 
 setup: venv openfoam
 
@@ -51,6 +54,9 @@ liggghts:
 
 case: setup
 	$(VENV)/bin/gravelfoam case $(SCENES) --out $(OUT) --jobs $(JOBS) --seeds $(SEEDS)
+
+case-quiescent: venv
+	$(VENV)/bin/gravelfoam case $(SCENES_QUIESCENT) --out $(OUT) --jobs $(JOBS) --seeds $(SEEDS)
 
 test: setup
 	$(PY) -m pytest $(PYTEST_ARGS)

@@ -209,8 +209,8 @@ def variants(seeds=1):
         Seeds averaged per setting of the DEM-only knobs (the realisation knobs have their
         own, the coupled knobs one).
     """
-    sph = _mini(ROOT / "scenes" / "quick_spheres.toml")
-    grv = _mini(ROOT / "scenes" / "quick_gravel.toml")
+    sph = _mini(ROOT / "scenes" / "quick_spheres_quiescent.toml")
+    grv = _mini(ROOT / "scenes" / "quick_gravel_quiescent.toml")
     sd = tuple(range(1, seeds + 1))
     out = []
     k = "seed-spheres"

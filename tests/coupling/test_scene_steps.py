@@ -47,3 +47,24 @@ def test_scene_passes_the_checks_before_computing(path, tmp_path):
         assert run.dt <= dem.dt * (1.0 + 1e-12)
         # the packing keeps the scene's own step
         assert run.dem.pack_dt == dem.dt == dem.pack_dt
+
+
+@pytest.mark.parametrize("name", ["quick_spheres", "quick_gravel"])
+def test_the_default_pair_is_coupled_inside_the_validated_regime(name, tmp_path):
+    """``make case``'s scenes run the coupled fluid, and every coupling check of theirs is
+    "ok" (no warning): in particular the grain-sized cells with the kernel void fraction
+    (coupling.physics.checks, "Grain-sized cells"), at the packing's densest bed."""
+    import numpy as np
+
+    scene = load_scene(SCENES / f"{name}.toml")
+    assert scene.fluid == "coupled" and scene.coupled.free_surface
+    assert scene.coupled.void_fraction == "kernel" and scene.coupled.concurrent
+    run = CoupledRun(scene, tmp_path / "run")
+    d = np.array(scene.particles.diameters)
+    eps = 1.0 - scene.particles.packing.solid_fraction_guess
+    findings = run._findings(d, np.zeros((d.size, 3)), max(eps, scene.coupled.eps_min))
+    assert {f.name for f in findings} >= {"dense_bed", "courant", "size_ratio"}
+    assert [f.level for f in findings] == ["ok"] * len(findings), [f.message for f in findings]
+    quiescent = load_scene(SCENES / f"{name}_quiescent.toml")
+    assert quiescent.fluid == "quiescent" and quiescent.time.until_rest
+    assert quiescent.particles == scene.particles  # the same packings, seed for seed
