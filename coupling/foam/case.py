@@ -1114,6 +1114,75 @@ def generate_case(
     return dest
 
 
+#: The line OpenFOAM ends every file it writes with (ascii and binary format alike): a file of a
+#: time folder without it was cut short (the solver stopped while writing it).
+END_DIVIDER = b"// " + b"*" * 73 + b" //"
+
+
+def _files(folder: Path) -> set[str]:
+    """The regular files under ``folder``, as paths relative to it."""
+    return {str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file()}
+
+
+def _cut_short(path: Path) -> bool:
+    """True when ``path`` does not end with :data:`END_DIVIDER` (trailing blanks ignored)."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, 2)
+            f.seek(max(0, f.tell() - 4 * len(END_DIVIDER)))
+            tail = f.read()
+    except OSError:
+        return True
+    return not tail.rstrip().endswith(END_DIVIDER)
+
+
+def incomplete_times(case_dir: Path) -> list[tuple[Path, list[str]]]:
+    """The written time folders of a case that were not completely written, with why.
+
+    The first time folder (the initial fields, written by the case generator) is not judged.
+    Each later one is complete when every file in it ends with :data:`END_DIVIDER` and it
+    holds every file the previous complete written folder holds (a solver stopped while
+    writing leaves the folder's last file cut short and the rest missing).
+
+    Parameters
+    ----------
+    case_dir : Path
+        A case folder, or a ``processorN`` folder of a decomposed case.
+
+    Returns
+    -------
+    list of (Path, list of str)
+        Each incomplete folder and its missing or cut-short files (relative paths).
+    """
+    times = time_directories(case_dir)
+    out = []
+    reference: set[str] | None = None
+    for _, folder in times[1:]:
+        files = _files(folder)
+        bad = sorted(f"{name} (cut short)" for name in files if _cut_short(folder / name))
+        if reference is not None:
+            bad += sorted(f"{name} (missing)" for name in reference - files)
+        if bad or not files:
+            out.append((folder, bad or ["no files"]))
+        else:
+            reference = files
+    return out
+
+
+def set_aside_incomplete_times(case_dir: Path) -> list[str]:
+    """Rename each incomplete time folder ``T`` of :func:`incomplete_times` to
+    ``T.incomplete`` (replacing an earlier one), so ``startFrom latestTime`` starts from the
+    newest complete one. Returns one line per folder set aside, naming its files."""
+    lines = []
+    for folder, why in incomplete_times(case_dir):
+        aside = folder.with_name(folder.name + ".incomplete")
+        if aside.exists():
+            shutil.rmtree(aside)
+        os.replace(folder, aside)
+        lines.append(f"time folder {folder.name} was not completely written ({', '.join(why)})")
+    return lines
+
+
 def time_directories(case_dir: Path) -> list[tuple[float, Path]]:
     """Return the written time folders of a case, ``(time in s, path)`` sorted by time.
 

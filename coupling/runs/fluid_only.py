@@ -23,7 +23,10 @@ Every application logs to ``log.<app>`` in the case folder; a failure raises
 stops the solver's whole process group and raises :class:`FoamRunInterrupted` (exit status
 128 + signal; the marker says ``"interrupted"``). The case keeps its last written time
 folder, and ``--resume`` continues from it (``controlDict`` says ``startFrom latestTime``);
-the scene must then be the one the folder was made with.
+the scene must then be the one the folder was made with. A time folder the solver was stopped
+in the middle of writing (a file cut short, files missing:
+:func:`coupling.foam.case.incomplete_times`) is renamed ``T.incomplete``, after the stop and
+again before a resume, so the run continues from the newest complete one.
 """
 
 from __future__ import annotations
@@ -33,7 +36,12 @@ import signal
 import time
 from pathlib import Path
 
-from coupling.foam.case import CASE_PARAMETERS, generate_case, time_directories
+from coupling.foam.case import (
+    CASE_PARAMETERS,
+    generate_case,
+    set_aside_incomplete_times,
+    time_directories,
+)
 from coupling.foam.env import find_app, foam_environment
 from coupling.foam.errors import FoamAppError
 from coupling.foam.runner import LongRunningSolver, decompose, mpirun_prefix, reconstruct
@@ -220,6 +228,7 @@ class FoamRun:
             ) as folder:
                 if self.resume:
                     folder.mark_running()  # _check_resumable passed
+                    self._set_aside_incomplete()
                 else:
                     write_resolved_foam_scene(self.scene, self.out)
                     self.progress.message(
@@ -241,6 +250,18 @@ class FoamRun:
                     reconstruct(self.case_dir, ["-newTimes"], timeout=APP_TIMEOUT_S)
                 folder.write_marker("finished", **self.summary())
         return self.case_dir
+
+    def _time_roots(self) -> list[Path]:
+        """The folders holding the time folders: the case, or its ``processorN`` folders."""
+        procs = sorted(self.case_dir.glob("processor[0-9]*"))
+        return procs if self.scene.n_procs > 1 and procs else [self.case_dir]
+
+    def _set_aside_incomplete(self) -> None:
+        """Rename the time folders the solver did not finish writing (progress lines)."""
+        for root in self._time_roots():
+            for line in set_aside_incomplete_times(root):
+                where = "" if root == self.case_dir else f" of {root.name}"
+                self.progress.message(f"{line}{where}: set aside as .incomplete")
 
     def _start_time(self) -> float:
         """Latest time the solver starts from, s (``startFrom latestTime``)."""
@@ -271,6 +292,7 @@ class FoamRun:
                 stop.armed = False
             if stop.signum is not None:
                 solver.stop()
+                self._set_aside_incomplete()
                 name = signal.Signals(stop.signum).name
                 raise FoamRunInterrupted(
                     f"{app} stopped by {name} at t = {follow.time} s; the case keeps its last "

@@ -41,6 +41,7 @@ from coupling.foam.case import (
     RunControl,
     SlopeCase,
     SolidBlock,
+    incomplete_times,
     time_directories,
 )
 from coupling.foam.env import foam_environment
@@ -532,13 +533,25 @@ def test_sigterm_stops_the_solver_and_resume_finishes(tmp_path, capsys, request)
     assert "interrupted" in err and "--resume" in err
     assert _marker(out)["status"] == "interrupted"
     assert _processes_with(str(out)) == [], "the solver outlived the command"
-    last = time_directories(out / "fluid")[-1][0]
-    assert 0.5 <= last < 6.0
+    assert incomplete_times(out / "fluid") == []  # a folder cut short by the stop is set aside
+    newest = time_directories(out / "fluid")[-1]
+    assert 0.5 <= newest[0] < 6.0
+    # the solver killed while it wrote its newest folder (as a SIGKILL could leave it): a
+    # field cut short, another missing; resume continues from the folder before
+    (newest[1] / "p_rgh").write_bytes((newest[1] / "p_rgh").read_bytes()[:100])
+    (newest[1] / "U").unlink()
+    last = time_directories(out / "fluid")[-2][0]
+    written = len(time_directories(out / "fluid")) - 1  # after the initial folder
 
     assert main(["foam", str(scene), "--out", str(out)]) == 2  # neither --resume nor overwrite
     assert "--resume" in capsys.readouterr().err
     assert main(["foam", str(scene), "--out", str(out), "--resume"]) == 0
-    capsys.readouterr()
+    err = capsys.readouterr().err
+    assert f"time folder {newest[1].name} was not completely written" in err
+    assert "p_rgh (cut short)" in err
+    if written > 1:  # a missing file is seen against the folder before it (the first
+        assert "U (missing)" in err  # written one has none to compare with)
+    assert (out / "fluid" / f"{newest[1].name}.incomplete").is_dir()
     assert time_directories(out / "fluid")[-1][0] == pytest.approx(6.0)
     assert _marker(out)["status"] == "finished"
     log = (out / "fluid" / "log.demInterFoam").read_text()
@@ -563,3 +576,30 @@ def test_resume_refuses_another_scene_and_a_failing_solver_exits_1(tmp_path, cap
     assert "gravelfoam: error: demInterFoam: exited with status 1" in err
     assert "--- last lines of log.demInterFoam ---" in err and "fvSolution" in err
     assert _marker(out)["status"] == "failed"
+
+
+def test_incomplete_time_folders_are_found_and_set_aside(tmp_path):
+    """A written time folder is complete when every file ends with OpenFOAM's end divider and
+    it holds the files of the previous complete one; the initial folder is not judged."""
+    from coupling.foam.case import END_DIVIDER, set_aside_incomplete_times
+
+    def folder(name, files):
+        d = tmp_path / name
+        for rel, ok in files.items():
+            (d / rel).parent.mkdir(parents=True, exist_ok=True)
+            (d / rel).write_bytes(b"FoamFile {}\n(1 2 3)\n" + (END_DIVIDER + b"\n" if ok else b""))
+
+    folder("0", {"U": False, "Ksl": False})  # the initial fields: not judged
+    folder("0.5", {"U": True, "p": True, "uniform/time": True})
+    folder("1", {"U": True, "p": False})  # p cut short, uniform/time missing
+    folder("1.5", {"U": True, "p": True, "uniform/time": True})
+    assert [(f.name, why) for f, why in incomplete_times(tmp_path)] == [
+        ("1", ["p (cut short)", "uniform/time (missing)"])
+    ]
+    lines = set_aside_incomplete_times(tmp_path)
+    assert lines == [
+        "time folder 1 was not completely written (p (cut short), uniform/time (missing))"
+    ]
+    assert [t for t, _ in time_directories(tmp_path)] == [0.0, 0.5, 1.5]
+    assert (tmp_path / "1.incomplete" / "p").is_file()
+    assert incomplete_times(tmp_path) == []
