@@ -25,7 +25,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats
+
+from postprocess.ensemble import summarise
 
 __all__ = ["TWIN_METRICS", "pair_rows", "paired_differences", "pair_section", "paired_section"]
 
@@ -221,23 +222,10 @@ def paired_differences(coupled_list, twin_list):
             d = _num(c.get(key)) - _num(t.get(key))
             vals.append(d if math.isfinite(d) else None)
             bound = bound or _lower_bound(key, c) or _lower_bound(key, t)
-        x = np.array([v for v in vals if v is not None], dtype=np.float64)
-        n = int(x.size)
-        mean = float(x.mean()) if n else float("nan")
-        sd = float(x.std(ddof=1)) if n > 1 else float("nan")
-        se = sd / math.sqrt(n) if n > 1 else float("nan")
-        ci = float(stats.t.ppf(0.975, n - 1) * se) if n > 1 else float("nan")
-        beyond = bool(abs(mean) > ci) if n > 1 and math.isfinite(ci) else None
-        out[key] = {
-            "values": vals,
-            "n": n,
-            "mean": mean,
-            "sd": sd,
-            "se": se,
-            "ci95": ci,
-            "beyond": beyond,
-            "lower_bound": bound,
-        }
+        summ = summarise(vals)
+        ci = summ["ci95"]
+        beyond = bool(abs(summ["mean"]) > ci) if summ["n"] > 1 and math.isfinite(ci) else None
+        out[key] = {**summ, "beyond": beyond, "lower_bound": bound}
     return out
 
 

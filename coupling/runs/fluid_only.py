@@ -265,10 +265,7 @@ class FoamRun:
 
     def _start_time(self) -> float:
         """Latest time the solver starts from, s (``startFrom latestTime``)."""
-        root = self.case_dir
-        if self.scene.n_procs > 1 and (root / "processor0").is_dir():
-            root = root / "processor0"
-        times = time_directories(root)
+        times = time_directories(self._time_roots()[0])
         return times[-1][0] if times else 0.0
 
     def _solve(self, stop: StopSignals) -> None:
