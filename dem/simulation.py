@@ -337,9 +337,10 @@ class Simulation:
         """Reorder bodies (and their spheres) by cell; return each old sphere's new index."""
         b, s = self.bodies, self.spheres
         nl = self.neighbours
-        rel = (b.position - nl.lower) * nl.inv_cell
-        c = np.clip(np.floor(rel).astype(np.int64), 0, nl.n_cells - 1)
-        key = (c[:, 2] * nl.n_cells[1] + c[:, 1]) * nl.n_cells[0] + c[:, 0]
+        n = nl.cutoff_n_cells
+        rel = (b.position - nl.lower) * nl.cutoff_inv_cell
+        c = np.clip(np.floor(rel).astype(np.int64), 0, n - 1)
+        key = (c[:, 2] * n[1] + c[:, 1]) * n[0] + c[:, 0]
         order = np.argsort(key, kind="stable")
         if np.array_equal(order, np.arange(b.n)):
             return None

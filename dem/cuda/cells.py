@@ -8,7 +8,7 @@ one thread per cell then sorts its (short) range, so the order is the same on ev
 Neighbour list: a full list (pair i-j in the rows of both i and j) of fixed width K, stored
 sphere-last so that the threads of a warp read neighbouring addresses: the row of sphere i
 is ``nbr[:n_nbr[i], i]``, ascending, and holds every sphere within the skin of sphere i (the
-same criterion and the same cells scanned as :func:`dem.neighbours._scan_pairs`, see
+same criterion as :func:`dem.neighbours._scan_pairs` with cells of the cut-off, see
 :func:`dem.neighbours.cell_offsets`). A row longer than K is counted, not
 written, and reported through ``flags[FLAG_OVERFLOW]`` (the longest row), so the caller can
 widen the list and build again. The history of contact i-j lives at ``hist[p, :, i]`` for

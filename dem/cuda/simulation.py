@@ -133,7 +133,9 @@ class CudaSimulation:
         self.history_width = h_width
         # the CPU path's grid (its checks on the periodic width and the cell cap included)
         grid = VerletList(self.lower, self.upper, max_d, self.skin, self.period_y, h_width)
-        self.grid = CellGrid(grid.lower, grid.inv_cell, grid.n_cells, self.period_y, n, self.block)
+        self.grid = CellGrid(
+            grid.lower, grid.cutoff_inv_cell, grid.cutoff_n_cells, self.period_y, n, self.block
+        )
 
         self._wall_table = wall_table(walls)
         self._wall_active = np.ones(len(walls), dtype=bool)

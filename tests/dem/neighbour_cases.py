@@ -5,7 +5,8 @@ Shared by the CPU neighbour-list tests (``test_neighbours.py``) and the CUDA-sim
 
 A case asks for a number of cells along each axis (1 to 4 in the tests) and whether y is
 periodic (the only axis that can be). The box is sized so that
-:class:`dem.neighbours.VerletList` picks that count itself: an extent of (n + 1/2) cut-offs
+:class:`dem.neighbours.VerletList` picks that count of cut-off cells itself (its
+``cutoff_n_cells``; the list's own cells are finer): an extent of (n + 1/2) cut-offs
 along each axis (the cut-off being the largest diameter plus the skin). One count cannot be
 reached that way: a periodic y with 1 cell, because the list refuses a period below two
 cut-offs; it does arise when the cap on the number of cells halves a 2-cell periodic axis,
@@ -92,26 +93,32 @@ def dense_cloud(seed, n_cells, periodic, n_bodies, max_members):
             "body": body}  # fmt: skip
 
 
-def grid_for(nl, n_cells, lower, upper):
-    """Check that a :class:`dem.neighbours.VerletList` has ``n_cells``; force it if not.
+def grid_for(nl, n_cells, lower, upper, divisions=1):
+    """Give a :class:`dem.neighbours.VerletList` a grid of ``n_cells`` cut-off cells.
 
-    Only the periodic 1-cell y (see the module docstring) is forced; any other difference
-    raises, so a change of the grid rule shows up.
+    The cut-off grid (``cutoff_n_cells``: the spatial sort's and the device path's) must be
+    ``n_cells`` already, except the periodic 1-cell y (see the module docstring), which is
+    forced; any other difference raises, so a change of the box rule shows up. The list's own
+    grid is set to ``divisions`` times finer along each axis (1: the cut-off cells, where
+    every sphere scans one cell each way; more: several).
 
     Returns
     -------
     bool
-        True when the grid was forced.
+        True when the cut-off grid was forced.
     """
     want = np.asarray(n_cells, dtype=np.int64)
-    if np.array_equal(nl.n_cells, want):
-        return False
-    if not (nl.period_y > 0.0 and want[1] == 1 and nl.n_cells[1] == 2):
-        raise AssertionError(f"grid {nl.n_cells.tolist()} instead of {want.tolist()}")
-    nl.n_cells = want
-    nl.inv_cell = want / (np.asarray(upper) - np.asarray(lower))
-    nl.cell_start = np.zeros(int(np.prod(want)) + 1, dtype=np.int64)
-    return True
+    extent = np.asarray(upper) - np.asarray(lower)
+    forced = not np.array_equal(nl.cutoff_n_cells, want)
+    if forced and not (nl.period_y > 0.0 and want[1] == 1 and nl.cutoff_n_cells[1] == 2):
+        raise AssertionError(f"grid {nl.cutoff_n_cells.tolist()} instead of {want.tolist()}")
+    nl.cutoff_n_cells = want
+    nl.cutoff_inv_cell = want / extent
+    fine = want * int(divisions)
+    nl.n_cells = fine
+    nl.inv_cell = fine / extent
+    nl.cell_start = np.zeros(int(np.prod(fine)) + 1, dtype=np.int64)
+    return forced
 
 
 def brute_pairs(pos, radius, body, skin, period_y):

@@ -198,7 +198,7 @@ def _device_pairs(cloud, n_cells, block=32):
     state[:, 0:3] = pos
     state[:, 3] = radius
     state = cuda.to_device(state)
-    grid = CellGrid(nl.lower, nl.inv_cell, nl.n_cells, period, n, block)
+    grid = CellGrid(nl.lower, nl.cutoff_inv_cell, nl.cutoff_n_cells, period, n, block)
     grid.bin(state)
     width, h = n, 3
     nbr = cuda.device_array((width, n), dtype=np.int32)

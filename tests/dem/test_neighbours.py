@@ -49,10 +49,14 @@ def test_verlet_list_equals_brute_force(periodic):
         assert np.all(np.diff(seg) > 0)
 
 
+@pytest.mark.parametrize("divisions", [1, 2, 3])
 @pytest.mark.parametrize("periodic", [False, True], ids=["walled_y", "periodic_y"])
-def test_verlet_list_equals_brute_force_on_every_small_grid(periodic):
-    """Every grid of 1 to 4 cells along x, y and z (64 grids): the half list of a dense
-    polydisperse cloud with clump members equals brute force (same-body pairs excluded).
+def test_verlet_list_equals_brute_force_on_every_small_grid(periodic, divisions):
+    """Every grid of 1 to 4 cut-off cells along x, y and z (64 grids), the list's cells those
+    or 2 or 3 times finer (each sphere then scans as many cells each way as its own reach
+    needs, with a periodic y of fewer cells than that reach spans scanned once each): the
+    half list of a dense polydisperse cloud with clump members equals brute force (same-body
+    pairs excluded).
 
     With 2 cells along a non-periodic axis the old scan (offsets 0 and +1 only along y)
     dropped the pairs whose lower-index sphere sat in the upper cell."""
@@ -63,7 +67,7 @@ def test_verlet_list_equals_brute_force_on_every_small_grid(periodic):
         pos, radius, body = c["pos"], c["radius"], c["body"]
         skin = cases.SKIN
         nl = VerletList(c["lower"], c["upper"], 2 * radius.max(), skin, c["period"], 3)
-        cases.grid_for(nl, n_cells, c["lower"], c["upper"])
+        cases.grid_for(nl, n_cells, c["lower"], c["upper"], divisions)
         nl.build(pos, radius, body)
         expected = cases.brute_pairs(pos, radius, body, skin, c["period"])
         listed = _listed_pairs(nl)
@@ -203,7 +207,7 @@ def test_dry_collapse_in_a_two_cell_walled_slice_creates_no_energy():
         b, s, mat, dt, np.zeros(3), (length, width, height), walls=walls, skin=skin,
         sort_every=5,
     )  # fmt: skip
-    assert sim.neighbours.n_cells[1] == 2
+    assert sim.neighbours.cutoff_n_cells[1] == 2  # two cut-offs across (the list: finer)
 
     def energy():
         return sim.kinetic_energy() + sim.potential_energy() + sim.elastic_energy()
