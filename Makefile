@@ -17,7 +17,7 @@ JOBS ?= 0
 SEEDS ?= 1
 PYTEST_ARGS ?=
 
-.PHONY: setup venv openfoam liggghts case case-quiescent test bench bench-dem bench-scaling bench-gpu lint format clean
+.PHONY: setup venv openfoam liggghts case case-quiescent test bench bench-dem bench-scaling bench-mpi bench-gpu lint format clean
 
 setup: venv openfoam
 
@@ -66,6 +66,10 @@ bench: setup liggghts
 
 bench-scaling: setup
 	$(PY) bench/scaling.py
+
+# the coupled fluid on 1 and 2 MPI ranks, about 200,000 cells (docs/bench/coupled_mpi.md)
+bench-mpi: setup
+	$(PY) bench/coupled_mpi.py
 
 bench-dem: venv liggghts
 	$(PY) bench/bench_dem.py

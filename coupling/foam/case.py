@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
+from coupling.foam.fields import processor_dirs
 from coupling.foam.paths import templates_dir
 from dem.atomic_write import write_text_atomic
 
@@ -1181,6 +1182,12 @@ def set_aside_incomplete_times(case_dir: Path) -> list[str]:
         os.replace(folder, aside)
         lines.append(f"time folder {folder.name} was not completely written ({', '.join(why)})")
     return lines
+
+
+def time_roots(case_dir: Path) -> list[Path]:
+    """The folders that hold a case's time folders: its ``processorN`` folders (sorted by N)
+    once it is decomposed, else the case itself."""
+    return processor_dirs(case_dir) or [Path(case_dir)]
 
 
 def time_directories(case_dir: Path) -> list[tuple[float, Path]]:

@@ -21,7 +21,7 @@ import signal
 import subprocess
 import time
 import weakref
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from coupling.foam.env import find_app, foam_environment
@@ -60,6 +60,21 @@ def _validate_args(args: Sequence[str]) -> list[str]:
         if "\0" in arg:
             raise ValueError(f"application argument {arg!r} contains a NUL character")
         out.append(arg)
+    return out
+
+
+_ENV_NAME = re.compile(r"[A-Z][A-Z0-9_]*")
+
+
+def _validate_env(env: Mapping[str, str] | None) -> dict[str, str]:
+    """Return the extra environment as a dict; raise for a bad name or value."""
+    out = {}
+    for name, value in (env or {}).items():
+        if not isinstance(name, str) or _ENV_NAME.fullmatch(name) is None:
+            raise ValueError(f"environment variable name {name!r} is not [A-Z][A-Z0-9_]*")
+        if not isinstance(value, str) or "\0" in value or "\n" in value:
+            raise ValueError(f"environment variable {name}: bad value {value!r}")
+        out[name] = value
     return out
 
 
@@ -368,6 +383,9 @@ class LongRunningSolver:
     append_log : bool
         Append to ``log.<app>`` instead of replacing it (a restarted run keeps the log of
         the run before).
+    env : mapping of str to str or None
+        Variables added to the OpenFOAM environment of the solver (names
+        ``[A-Z][A-Z0-9_]*``, values without NUL or newline).
     """
 
     def __init__(
@@ -377,6 +395,7 @@ class LongRunningSolver:
         args: Sequence[str] = (),
         n_procs: int | None = None,
         append_log: bool = False,
+        env: Mapping[str, str] | None = None,
     ):
         self.app = validate_app_name(app)
         self.case_dir = _validate_case_dir(case_dir)
@@ -384,6 +403,7 @@ class LongRunningSolver:
         self.n_procs = _validate_n_procs(n_procs)
         self.log_path = self.case_dir / f"log.{app}"
         self.append_log = bool(append_log)
+        self.extra_env = _validate_env(env)
         self._proc: subprocess.Popen | None = None
         self._log = None
         self._finalizer: weakref.finalize | None = None
@@ -420,7 +440,7 @@ class LongRunningSolver:
             self._proc = subprocess.Popen(
                 cmd,
                 cwd=self.case_dir,
-                env={**foam_environment(), "PWD": str(self.case_dir)},
+                env={**foam_environment(), **self.extra_env, "PWD": str(self.case_dir)},
                 stdin=subprocess.DEVNULL,
                 stdout=self._log,
                 stderr=subprocess.STDOUT,

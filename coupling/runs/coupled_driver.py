@@ -96,7 +96,13 @@ its next message waiting instead of waiting for the mapping; it sees the particl
 step late and Ksl two (first-order lags in the coupling interval). A checkpoint keeps the
 coefficients its step's message carries, so that a resumed run sends the same message. Both
 orders keep Newton's third law for what is sent, checkpoint at the same points and resume bit
-for bit. The fluid runs on one rank (``coupled.n_procs > 1``: a warning). Resolved mode
+for bit. With ``coupled.n_procs = N > 1`` the case is decomposed (``decomposePar``, the
+``simple`` split of :func:`coupling.foam.scene.decomposition_split`) after the initial solid
+fraction is written, demInterFoam runs under ``mpirun -np N ... -parallel``, each rank
+exchanges the fields of its own cells through ``processor<r>/exchange``
+(:mod:`coupling.foam.decomposed_exchange`: split and assembled here by ``cellProcAddressing``),
+checkpoints name the time folder every rank wrote, a resume trims every processor folder, and
+a finished run reconstructs its new time folders (``reconstructPar -newTimes``). Resolved mode
 (:class:`coupling.runs.exchange_forces.ResolvedExchange`,
 :mod:`coupling.physics.resolved_forces`) sends the unfloored solid fraction of the ``"exact"``
 map of the bodies grown by :data:`coupling.physics.resolved_forces.SURFACE_SHIFT` cells, their
@@ -110,12 +116,13 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import re
 import resource
 import shutil
 import signal
+import socket
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -130,11 +137,14 @@ from coupling.foam.case import (
     cell_count,
     generate_case,
     time_directories,
+    time_roots,
 )
+from coupling.foam.decomposed_exchange import DecomposedEndpoints, decomposed_channel_folders
 from coupling.foam.errors import ExchangePeerDied, ExchangeTimeout, FoamAppError, FoamError
 from coupling.foam.exchange import dem_endpoints
 from coupling.foam.fields import read_n_cells, write_internal_field
-from coupling.foam.runner import LongRunningSolver
+from coupling.foam.runner import LongRunningSolver, decompose, reconstruct
+from coupling.foam.scene import decomposition_split
 from coupling.physics.checks import (
     CouplingStabilityError,
     check_coupling,
@@ -157,7 +167,7 @@ from coupling.runs.checkpoint import (
     save_checkpoint,
 )
 from coupling.runs.dem_driver import DemRun, RunInterrupted, write_frame
-from coupling.runs.divergence import DivergenceWatch, gradp_bound, process_cpu_seconds
+from coupling.runs.divergence import DivergenceWatch, gradp_bound, process_tree_cpu_seconds
 from coupling.runs.exchange_forces import Received, ResolvedExchange, UnresolvedExchange
 from coupling.runs.exchange_order import ConcurrentOrder, SerialOrder
 from coupling.runs.loop import CheckpointSchedule, TimeLoop
@@ -177,6 +187,8 @@ EXCHANGE_DIR = "exchange"
 EXCHANGE_TIMEOUT_S = 600.0
 #: Longest wait for the solver to exit after "stop", s.
 STOP_TIMEOUT_S = 60.0
+#: Longest run of decomposePar / reconstructPar on a coupled case, s.
+FOAM_TOOL_TIMEOUT_S = 1800.0
 #: Timing keys of the split, in the order reported.
 TIMING_KEYS = ("dem_s", "fluid_wait_s", "exchange_io_s", "mapping_s", "output_s")
 #: Fields from the fluid checked for divergence each macro step.
@@ -240,22 +252,32 @@ class CouplingDiverged(FluidDiverged):
     """
 
 
+def dem_process_env():
+    """The variables that let the solver see this (the DEM's) process die: its id and host
+    (``GRAVELFOAM_DEM_PID``, ``GRAVELFOAM_DEM_HOST``; under ``mpirun`` the solver's parent is
+    mpirun, which outlives a killed DEM; ranks on other hosts do not look)."""
+    return {"GRAVELFOAM_DEM_PID": str(os.getpid()), "GRAVELFOAM_DEM_HOST": socket.gethostname()}
+
+
 def _children_cpu():
     """User + system CPU time of this process's waited-for children, s."""
     r = resource.getrusage(resource.RUSAGE_CHILDREN)
     return r.ru_utime + r.ru_stime
 
 
-def coupling_loss(loop_s, dem_s, fluid_cpu_s, concurrent):
+def coupling_loss(loop_s, dem_s, fluid_cpu_s, concurrent, n_procs=1):
     """Share of a coupled loop's wall time beyond the DEM's and the solver's own work.
 
-    ``1 - (DEM + solver CPU) / loop`` for a serial run, ``1 - max(DEM, solver CPU) / loop``
-    for a concurrent one (the two overlap): the exchange, the mapping and every wait for a
-    message together. None without a loop time.
+    ``1 - (DEM + F) / loop`` for a serial run, ``1 - max(DEM, F) / loop`` for a concurrent
+    one (the two overlap), with ``F`` the solver's CPU time over its ``n_procs`` ranks (the
+    wall time of a perfectly balanced solver): the exchange, the mapping, every wait for a
+    message and, on several ranks, the ranks' imbalance and communication together. None
+    without a loop time.
     """
     if not loop_s > 0.0:
         return None
-    ideal = max(dem_s, fluid_cpu_s) if concurrent else dem_s + fluid_cpu_s
+    fluid = fluid_cpu_s / max(1, int(n_procs))
+    ideal = max(dem_s, fluid) if concurrent else dem_s + fluid
     return 1.0 - ideal / loop_s
 
 
@@ -527,6 +549,18 @@ class CoupledRun:
         """
         s, c = self.scene, self.cfg
         counts = tuple(cell_count(e, c.cell_size) for e in s.domain.extent)
+        #: the ranks per direction of a decomposed fluid, or None on one rank
+        self.split = None
+        if c.n_procs > 1:
+            self.split = decomposition_split(c.n_procs, counts)
+            if self.split is None:
+                raise SceneError(
+                    f"{s.source_path}: coupled.n_procs = {c.n_procs}: cannot split the "
+                    f"{' x '.join(map(str, counts))} cells of coupled.cell_size = "
+                    f"{c.cell_size:g} m into {c.n_procs} subdomains of whole cells (each "
+                    "direction at most its cell count; a power of 2 up to the largest cell "
+                    "count always fits)"
+                )
         n_steps = self.n_macro * self.n_sub
         self.estimate = check_run(s, self.dem.shapes, self.dt, counts, n_steps=n_steps)
         self.dem.estimate = self.estimate
@@ -652,11 +686,6 @@ class CoupledRun:
         ):
             scene_text = scene_text_of(s)
             self._log(self.estimate.describe())
-            if self.cfg.n_procs > 1:
-                warnings.warn(
-                    "coupled.n_procs > 1 is not implemented; the fluid runs on one rank",
-                    stacklevel=2,
-                )
             if self.resume:
                 sim, self.first_step = self._resumed_simulation(scene_text)
                 folder.mark_running()  # checked: from here on a failure is the run's
@@ -684,7 +713,25 @@ class CoupledRun:
             self.check(sim, eps0)
             if not self.resume:
                 self._write_initial_solid_fraction(case_dir, vf, cmap, sim)
+                if self.split is not None:
+                    t0 = time.monotonic()
+                    decompose(
+                        case_dir,
+                        self.cfg.n_procs,
+                        "simple",
+                        n=self.split,
+                        timeout=FOAM_TOOL_TIMEOUT_S,
+                    )
+                    self.timings["case_s"] += time.monotonic() - t0
+                    self._log(
+                        f"fluid decomposed into {self.cfg.n_procs} ranks "
+                        f"({' x '.join(map(str, self.split))}, decomposePar)"
+                    )
             h5 = self._loop(sim, vf, case_dir, scene_text)
+            if self.split is not None:
+                t0 = time.monotonic()
+                reconstruct(case_dir, ["-newTimes"], timeout=FOAM_TOOL_TIMEOUT_S)
+                self.timings["reconstruct_s"] = time.monotonic() - t0
             if self.vtk:
                 export_paraview(read_particle_file(h5), self.out / "vtk")
             summary = self.summary()
@@ -727,28 +774,35 @@ class CoupledRun:
     def _prepare_fluid_restart(self, case_dir, n, fluid_time):
         """Make the case restart at macro step ``n``: later time folders and every exchange
         message go (``startFrom latestTime`` then picks the checkpoint's folder)."""
-        folder = case_dir / fluid_time
-        step = self._fluid_state_step(folder)
-        if step is None:
-            raise RunFolderError(
-                f"--resume: the fluid time folder {folder} of the checkpoint is missing or "
-                f"has no {FLUID_STATE}; use --overwrite to start again"
-            )
-        if step != n:
-            raise RunFolderError(
-                f"--resume: {folder / FLUID_STATE} is at exchange step {step}, the checkpoint "
-                f"at macro step {n}"
-            )
+        roots = time_roots(case_dir) if self.split is not None else [case_dir]
+        for root in roots:
+            folder = root / fluid_time
+            step = self._fluid_state_step(folder)
+            if step is None:
+                raise RunFolderError(
+                    f"--resume: the fluid time folder {folder} of the checkpoint is missing or "
+                    f"has no {FLUID_STATE}; use --overwrite to start again"
+                )
+            if step != n:
+                raise RunFolderError(
+                    f"--resume: {folder / FLUID_STATE} is at exchange step {step}, the "
+                    f"checkpoint at macro step {n}"
+                )
         t_c = float(fluid_time)
         dropped = []
-        for t, path in time_directories(case_dir):
-            if t > t_c * (1.0 + 1e-12) + 1e-15:
-                shutil.rmtree(path)
-                dropped.append(path.name)
+        for root in roots:
+            for t, path in time_directories(root):
+                if t > t_c * (1.0 + 1e-12) + 1e-15:
+                    shutil.rmtree(path)
+                    dropped.append(str(path.relative_to(case_dir)))
         if dropped:
             self._log(f"fluid time folders after the checkpoint removed: {', '.join(dropped)}")
-        for side in ("to_fluid", "to_dem"):
-            channel = case_dir / EXCHANGE_DIR / side
+        channels = (
+            decomposed_channel_folders(case_dir, EXCHANGE_DIR)
+            if self.split is not None
+            else [case_dir / EXCHANGE_DIR / side for side in ("to_fluid", "to_dem")]
+        )
+        for channel in channels:
             if channel.is_dir():
                 for entry in channel.iterdir():
                     if entry.is_file() and entry.suffix in (".json", ".bin", ".tmp"):
@@ -767,9 +821,10 @@ class CoupledRun:
     def _fluid_time_folder(self, case_dir, n):
         """The solver's time folder of macro step ``n`` (written, with its restart state)."""
         t_n = n * self.dt_macro
-        for t, path in time_directories(case_dir):
+        roots = time_roots(case_dir) if self.split is not None else [case_dir]
+        for t, path in time_directories(roots[0]):
             if abs(t - t_n) <= 1e-9 * max(self.dt_macro, abs(t_n)):
-                if self._fluid_state_step(path) == n:
+                if all(self._fluid_state_step(root / path.name) == n for root in roots):
                     return path
         raise FoamAppError(
             "demInterFoam",
@@ -833,7 +888,16 @@ class CoupledRun:
         n_cells = read_n_cells(case_dir)
         if n_cells != vf.grid.n_cells:
             raise RuntimeError(f"mesh has {n_cells} cells, the grid {vf.grid.n_cells}")
-        ends = dem_endpoints(case_dir / EXCHANGE_DIR, n_cells)
+        if self.split is not None:
+            ends = DecomposedEndpoints(case_dir, EXCHANGE_DIR)
+            if ends.n_procs != self.cfg.n_procs or ends.outgoing.n_cells != n_cells:
+                raise RunFolderError(
+                    f"{case_dir} is decomposed into {ends.n_procs} processor folders of "
+                    f"{ends.outgoing.n_cells} cells, the scene asks for coupled.n_procs = "
+                    f"{self.cfg.n_procs} on {n_cells} cells; use --overwrite to start again"
+                )
+        else:
+            ends = dem_endpoints(case_dir / EXCHANGE_DIR, n_cells)
         try:
             return self._run_loop(sim, vf, case_dir, scene_text, ends)
         finally:  # the solver is gone by now: the pipes and data files go with the run
@@ -858,7 +922,13 @@ class CoupledRun:
                 write_frame(writer, sim)
             if self.first_step < self.n_macro:
                 cpu0 = _children_cpu()
-                self.solver = LongRunningSolver("demInterFoam", case_dir, append_log=self.resume)
+                self.solver = LongRunningSolver(
+                    "demInterFoam",
+                    case_dir,
+                    n_procs=self.cfg.n_procs,
+                    append_log=self.resume,
+                    env=dem_process_env(),
+                )
                 try:
                     with self.solver as solver:
                         self._steps(sim, vf, case_dir, ends, solver, writer, scene_text)
@@ -1083,7 +1153,7 @@ class CoupledRun:
         """Raise CouplingDiverged at the start of macro step ``n`` (time ``t``, s) if the bodies
         reverse at growing speeds or the solver's last macro step cost many times the usual
         CPU time (:class:`coupling.runs.divergence.DivergenceWatch`)."""
-        found = self._watch.solver_cpu(process_cpu_seconds(solver.pid))
+        found = self._watch.solver_cpu(process_tree_cpu_seconds(solver.pid))
         what = "solver CPU time"
         if found is None:
             velocity = np.empty_like(sim.bodies.velocity)
@@ -1204,7 +1274,7 @@ class CoupledRun:
     def summary(self):
         """Timing split and coupling overhead (what ``timings.json`` holds)."""
         n = max(1, len(self.history))
-        keys = (*TIMING_KEYS, "case_s", "loop_s", "fluid_cpu_s")
+        keys = (*TIMING_KEYS, "case_s", "loop_s", "fluid_cpu_s", "reconstruct_s")
         totals = {k: float(self.timings.get(k, 0.0)) for k in keys}
         step_wall = sum(totals[k] for k in TIMING_KEYS[:-1])
         per_step = {k: totals[k] / n for k in TIMING_KEYS}
@@ -1222,8 +1292,13 @@ class CoupledRun:
             "overhead_fraction": overhead,
             "exchange_and_wait_fraction": waiting,
             "coupling_loss": coupling_loss(
-                totals["loop_s"], totals["dem_s"], totals["fluid_cpu_s"], self.order.overlapped
+                totals["loop_s"],
+                totals["dem_s"],
+                totals["fluid_cpu_s"],
+                self.order.overlapped,
+                self.cfg.n_procs,
             ),
+            "n_procs": self.cfg.n_procs,
             "newton3_max_rel_error": max(n3) if n3 else 0.0,
             "checks": [
                 {

@@ -98,6 +98,41 @@ def process_cpu_seconds(pid):
     return ticks / os.sysconf("SC_CLK_TCK")
 
 
+def _children(pid):
+    """The live child process ids of ``pid`` (``/proc/<pid>/task/*/children``)."""
+    out = []
+    try:
+        tasks = os.listdir(f"/proc/{int(pid)}/task")
+    except (OSError, TypeError, ValueError):
+        return out
+    for tid in tasks:
+        try:
+            with open(f"/proc/{int(pid)}/task/{tid}/children") as fh:
+                out += [int(c) for c in fh.read().split()]
+        except (OSError, ValueError):
+            continue
+    return out
+
+
+def process_tree_cpu_seconds(pid):
+    """User + system CPU time of a running process and all its live descendants, s (the MPI
+    ranks under ``mpirun``); None if the process is unknown."""
+    total = process_cpu_seconds(pid)
+    if total is None:
+        return None
+    todo, seen = _children(pid), {int(pid)}
+    while todo:
+        child = todo.pop()
+        if child in seen:
+            continue
+        seen.add(child)
+        cpu = process_cpu_seconds(child)
+        if cpu is not None:
+            total += cpu
+            todo += _children(child)
+    return total
+
+
 class DivergenceWatch:
     """Body reversals and solver CPU time of the macro steps so far.
 

@@ -41,6 +41,7 @@ from coupling.foam.case import (
     generate_case,
     set_aside_incomplete_times,
     time_directories,
+    time_roots,
 )
 from coupling.foam.env import find_app, foam_environment
 from coupling.foam.errors import FoamAppError
@@ -253,8 +254,7 @@ class FoamRun:
 
     def _time_roots(self) -> list[Path]:
         """The folders holding the time folders: the case, or its ``processorN`` folders."""
-        procs = sorted(self.case_dir.glob("processor[0-9]*"))
-        return procs if self.scene.n_procs > 1 and procs else [self.case_dir]
+        return time_roots(self.case_dir) if self.scene.n_procs > 1 else [self.case_dir]
 
     def _set_aside_incomplete(self) -> None:
         """Rename the time folders the solver did not finish writing (progress lines)."""

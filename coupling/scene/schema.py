@@ -515,7 +515,10 @@ class CoupledConfig:
         the two advance at once; the fluid sees the particles one macro step late and Ksl
         (the drag coefficients) two.
     n_procs : int
-        MPI ranks for the fluid, [1, 4096].
+        MPI ranks for the fluid, [1, 4096]: > 1 decomposes the case (``decomposePar``, the
+        ``simple`` split of :func:`coupling.foam.scene.decomposition_split`, refused before
+        the run when the cells cannot be split so) and runs demInterFoam under ``mpirun``,
+        each rank exchanging the fields of its own cells (docs/coupled_mpi.md).
     inlet_velocity : float or None
         None (default): the fluid's channel ends (x = domain.lower[0] and domain.upper[0])
         are walls. A number: the mean velocity, m/s, along +x, of a velocity inlet at

@@ -26,9 +26,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import sys
-import time
 import tomllib
 from pathlib import Path
 
@@ -128,29 +125,6 @@ def _group_alive(pgid):
     return True
 
 
-def _cli(*args):
-    return subprocess.Popen(
-        [sys.executable, "-m", "coupling.runs.cli", *map(str, args)],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-
-
-def _wait_for(path: Path, proc, timeout=120.0):
-    t0 = time.monotonic()
-    while not path.exists():
-        if proc.poll() is not None:
-            _, err = proc.communicate()
-            pytest.fail(f"run ended (rc {proc.returncode}) before {path.name} appeared:\n{err}")
-        if time.monotonic() - t0 > timeout:
-            os.killpg(proc.pid, signal.SIGKILL)
-            pytest.fail(f"{path} did not appear within {timeout} s")
-        time.sleep(0.01)
-
-
 # --------------------------------------------------------------------------- SIGINT
 
 
@@ -198,11 +172,11 @@ def test_sigint_stops_solver_writes_checkpoint_and_resume_is_the_same_run(tmp_pa
     _assert_same_run(out, reference)
 
 
-def test_ctrl_c_on_the_command_line_then_resume_the_folder(tmp_path, reference):
+def test_ctrl_c_on_the_command_line_then_resume_the_folder(tmp_path, reference, cli, wait_for_file):
     scene = write_scene(tmp_path)
     out = tmp_path / "out"
-    proc = _cli("run", scene, "--out", out)
-    _wait_for(out / CHECKPOINT, proc)  # the checkpoint at 10 ms: the run is under way
+    proc = cli("run", scene, "--out", out)
+    wait_for_file(out / CHECKPOINT, proc)  # the checkpoint at 10 ms: the run is under way
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
@@ -211,7 +185,7 @@ def test_ctrl_c_on_the_command_line_then_resume_the_folder(tmp_path, reference):
     meta = load_checkpoint(out / CHECKPOINT)["meta"]
     assert meta["macro_step"] >= 10
 
-    resumed = _cli("run", out, "--resume")  # the run folder alone is enough
+    resumed = cli("run", out, "--resume")  # the run folder alone is enough
     _, err = resumed.communicate(timeout=180)
     assert resumed.returncode == 0, err
     assert f"macro step {meta['macro_step']}" in err
@@ -221,11 +195,13 @@ def test_ctrl_c_on_the_command_line_then_resume_the_folder(tmp_path, reference):
 # --------------------------------------------------------------------------- solver killed
 
 
-def test_solver_killed_is_reported_with_its_log_and_resume_is_the_same_run(tmp_path, reference):
+def test_solver_killed_is_reported_with_its_log_and_resume_is_the_same_run(
+    tmp_path, reference, cli, wait_for_file
+):
     scene = write_scene(tmp_path)
     out = tmp_path / "out"
-    proc = _cli("run", scene, "--out", out)
-    _wait_for(out / CHECKPOINT, proc)
+    proc = cli("run", scene, "--out", out)
+    wait_for_file(out / CHECKPOINT, proc)
     pids = _solver_pids(out / "fluid")
     assert len(pids) == 1
     os.kill(pids[0], signal.SIGKILL)
@@ -241,7 +217,7 @@ def test_solver_killed_is_reported_with_its_log_and_resume_is_the_same_run(tmp_p
     killed = read_particle_file(out / "particles.h5")
     assert killed.time[-1] >= 0.01 and np.all(np.isfinite(killed.position))
 
-    resumed = _cli("run", out, "--resume")
+    resumed = cli("run", out, "--resume")
     _, err = resumed.communicate(timeout=180)
     assert resumed.returncode == 0, err
     _assert_same_run(out, reference)

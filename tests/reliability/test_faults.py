@@ -13,8 +13,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -104,30 +102,6 @@ def _sim(scene_path):
     run = DemRun(load_scene(scene_path), scene_path.parent / "unused", vtk=False)
     (bodies, spheres), _ = run._bodies()
     return run, run.simulation(bodies, spheres)
-
-
-def _cli(*args, **kwargs):
-    return subprocess.Popen(
-        [sys.executable, "-m", "coupling.runs.cli", *map(str, args)],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        **kwargs,
-    )
-
-
-def _wait_for(path: Path, proc, timeout=60.0):
-    t0 = time.monotonic()
-    while not path.exists():
-        if proc.poll() is not None:
-            out, err = proc.communicate()
-            pytest.fail(f"run ended (rc {proc.returncode}) before {path.name} appeared:\n{err}")
-        if time.monotonic() - t0 > timeout:
-            proc.kill()
-            pytest.fail(f"{path} did not appear within {timeout} s")
-        time.sleep(0.005)
 
 
 def _group_gone(pgid):
@@ -261,11 +235,13 @@ def _assert_same_run(run, ref):
     assert np.array_equal(run.velocity, ref.velocity)
 
 
-def test_sigkill_then_resume_gives_the_uninterrupted_run(tmp_path, reference_run):
+def test_sigkill_then_resume_gives_the_uninterrupted_run(
+    tmp_path, reference_run, cli, wait_for_file
+):
     scene = _long_scene(tmp_path)
     out = tmp_path / "out"
-    proc = _cli("run", scene, "--out", out)
-    _wait_for(out / CHECKPOINT, proc)
+    proc = cli("run", scene, "--out", out)
+    wait_for_file(out / CHECKPOINT, proc)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.communicate()
     assert proc.returncode == -signal.SIGKILL
@@ -274,11 +250,11 @@ def test_sigkill_then_resume_gives_the_uninterrupted_run(tmp_path, reference_run
     assert np.all(np.isfinite(killed.position))
     assert json.loads((out / MARKER).read_text())["status"] == "running"
 
-    refused = _cli("run", scene, "--out", out)  # neither --resume nor --overwrite
+    refused = cli("run", scene, "--out", out)  # neither --resume nor --overwrite
     _, err = refused.communicate(timeout=60)
     assert refused.returncode == 2 and "--resume" in err and "--overwrite" in err
 
-    resumed = _cli("run", scene, "--out", out, "--resume")
+    resumed = cli("run", scene, "--out", out, "--resume")
     _, err = resumed.communicate(timeout=120)
     assert resumed.returncode == 0, err
     assert "resuming from checkpoint" in err
@@ -286,11 +262,13 @@ def test_sigkill_then_resume_gives_the_uninterrupted_run(tmp_path, reference_run
     assert json.loads((out / MARKER).read_text())["status"] == "finished"
 
 
-def test_sigint_stops_cleanly_with_a_checkpoint_and_exit_130(tmp_path, reference_run):
+def test_sigint_stops_cleanly_with_a_checkpoint_and_exit_130(
+    tmp_path, reference_run, cli, wait_for_file
+):
     scene = _long_scene(tmp_path)
     out = tmp_path / "out"
-    proc = _cli("run", scene, "--out", out)
-    _wait_for(out / CHECKPOINT, proc)
+    proc = cli("run", scene, "--out", out)
+    wait_for_file(out / CHECKPOINT, proc)
     first = load_checkpoint(out / CHECKPOINT)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
@@ -304,28 +282,28 @@ def test_sigint_stops_cleanly_with_a_checkpoint_and_exit_130(tmp_path, reference
     stopped = read_particle_file(out / "particles.h5")
     assert stopped.time[-1] <= float(final["time"])
 
-    resumed = _cli("run", scene, "--out", out, "--resume")
+    resumed = cli("run", scene, "--out", out, "--resume")
     _, err = resumed.communicate(timeout=120)
     assert resumed.returncode == 0, err
     _assert_same_run(read_particle_file(out / "particles.h5"), reference_run)
 
 
-def test_resume_without_a_checkpoint_is_refused(tmp_path):
+def test_resume_without_a_checkpoint_is_refused(tmp_path, cli):
     scene = write_scene(tmp_path, {"run": {"checkpoint_interval": 0.0}})
     out = tmp_path / "out"
     DemRun(load_scene(scene), out, vtk=False).run()
-    proc = _cli("run", scene, "--out", out, "--resume")
+    proc = cli("run", scene, "--out", out, "--resume")
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 2
     assert "holds no complete checkpoint" in err and "checkpoint_interval" in err
 
 
-def test_resume_with_another_scene_is_refused(tmp_path):
+def test_resume_with_another_scene_is_refused(tmp_path, cli):
     scene = write_scene(tmp_path)
     out = tmp_path / "out"
     DemRun(load_scene(scene), out, vtk=False).run()
     other = write_scene(tmp_path, {"material": {"friction": 0.3}}, name="other.toml")
-    proc = _cli("run", other, "--out", out, "--resume")
+    proc = cli("run", other, "--out", out, "--resume")
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 2 and "written for another scene" in err
 
@@ -375,9 +353,9 @@ def test_unsafe_dt_faults_at_the_first_bad_step(tmp_path):
     assert json.loads((out / MARKER).read_text())["status"] == "failed"
 
 
-def test_dem_fault_through_the_cli(tmp_path):
+def test_dem_fault_through_thecli(tmp_path, cli):
     scene = _unsafe_scene(tmp_path)
-    proc = _cli("run", scene, "--out", tmp_path / "out")
+    proc = cli("run", scene, "--out", tmp_path / "out")
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 3, err
     assert "DEM fault: body" in err and "velocity" in err and "Traceback" not in err
@@ -419,7 +397,7 @@ def _mount_tmpfs(path: Path, size: str):
         pytest.skip(f"cannot mount a tmpfs: {done.stderr.strip()}")
 
 
-def test_full_disk_stops_with_a_clear_message_and_resumes(tmp_path, reference_run):
+def test_full_disk_stops_with_a_clear_message_and_resumes(tmp_path, reference_run, cli):
     disk = tmp_path / "disk"
     _mount_tmpfs(disk, "2M")
     try:
@@ -427,7 +405,7 @@ def test_full_disk_stops_with_a_clear_message_and_resumes(tmp_path, reference_ru
         out = disk / "out"
         filler = disk / "filler"
         filler.write_bytes(b"\0" * (2 * 1024 * 1024 - 160 * 1024))  # ~160 kB left
-        proc = _cli("run", scene, "--out", out)
+        proc = cli("run", scene, "--out", out)
         _, err = proc.communicate(timeout=120)
         assert proc.returncode == 4, err
         assert "No space left on device" in err and "--resume" in err
@@ -439,7 +417,7 @@ def test_full_disk_stops_with_a_clear_message_and_resumes(tmp_path, reference_ru
         assert not list(out.glob(".*.tmp")), "a temporary file was left behind"
 
         filler.unlink()
-        resumed = _cli("run", scene, "--out", out, "--resume")
+        resumed = cli("run", scene, "--out", out, "--resume")
         _, err = resumed.communicate(timeout=120)
         assert resumed.returncode == 0, err
         _assert_same_run(read_particle_file(out / "particles.h5"), reference_run)

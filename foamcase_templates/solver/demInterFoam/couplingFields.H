@@ -77,11 +77,9 @@ if (resolved && !coupled)
     FatalIOErrorInFunction(couplingProperties)
         << "resolved on needs mode static or exchange" << exit(FatalIOError);
 }
-if (exchangeMode && Pstream::parRun())
-{
-    FatalErrorInFunction
-        << "mode exchange runs on the undecomposed mesh only" << exit(FatalError);
-}
+// In parallel each rank exchanges the fields of its own cells: exchangeDir is relative to
+// runTime.path(), which is processor<N> of the case (the DEM splits and assembles the
+// messages by cellProcAddressing)
 
 Info<< "Coupling: mode " << couplingMode << ", resolved " << resolved;
 if (resolved)

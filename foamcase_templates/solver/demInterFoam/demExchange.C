@@ -10,6 +10,8 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <csignal>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <iomanip>
@@ -109,9 +111,21 @@ demExchange::demExchange(const fileName& dir, scalar timeout, label nCells)
     timeout_(timeout),
     nCells_(nCells),
     parentPid_(::getppid()),
+    demPid_(-1),
     wakeIn_(-1),
     wakeOut_(-1)
 {
+    const char* pidText = std::getenv("GRAVELFOAM_DEM_PID");
+    const char* hostText = std::getenv("GRAVELFOAM_DEM_HOST");
+    char host[256] = {0};
+    if
+    (
+        pidText && hostText && ::gethostname(host, sizeof(host) - 1) == 0
+     && std::strcmp(host, hostText) == 0
+    )
+    {
+        demPid_ = pid_t(std::atol(pidText));
+    }
     mkDir(dir_/"to_fluid");
     mkDir(dir_/"to_dem");
     wakeIn_ = openWakePipe(dir_/"to_fluid");
@@ -198,6 +212,13 @@ std::vector<double> demExchange::readBinary(const fileName& path, size_t n) cons
 }
 
 
+bool demExchange::demAlive() const
+{
+    if (::getppid() != parentPid_) return false;
+    return demPid_ <= 0 || ::kill(demPid_, 0) == 0 || errno != ESRCH;
+}
+
+
 label demExchange::latestHeader() const
 {
     label latest = -1;
@@ -261,7 +282,7 @@ void demExchange::write
         (
             std::chrono::steady_clock::now() - start
         ).count();
-        if (::getppid() != parentPid_ || waited > timeout_)
+        if (!demAlive() || waited > timeout_)
         {
             FatalErrorInFunction
                 << "demExchange: step " << step - 1 << " in " << dir_/"to_dem"
@@ -308,12 +329,12 @@ demMessage demExchange::read(label step) const
         (
             std::chrono::steady_clock::now() - start
         ).count();
-        if (::getppid() != parentPid_)
+        if (!demAlive())
         {
             FatalErrorInFunction
-                << "demExchange: parent process " << label(parentPid_)
-                << " died while waiting for step " << step << " in " << dir_/"to_fluid"
-                << exit(FatalError);
+                << "demExchange: the DEM (parent process " << label(parentPid_)
+                << ", DEM process " << label(demPid_) << ") died while waiting for step "
+                << step << " in " << dir_/"to_fluid" << exit(FatalError);
         }
         const label latest = latestHeader();
         if (latest > step)

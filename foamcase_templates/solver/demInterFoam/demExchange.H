@@ -60,6 +60,10 @@ class demExchange
     //- Parent process id at start (dead-peer detection)
     pid_t parentPid_;
 
+    //- The DEM's process id from GRAVELFOAM_DEM_PID when GRAVELFOAM_DEM_HOST names this
+    //  host (under mpirun the parent is mpirun, not the DEM), else -1
+    pid_t demPid_;
+
     //- Wake-up pipes of to_fluid (read) and to_dem (written); -1 if unavailable
     int wakeIn_;
     int wakeOut_;
@@ -81,6 +85,9 @@ class demExchange
 
     //- Latest step number with a header in to_fluid, -1 if none
     label latestHeader() const;
+
+    //- False once the parent process or the DEM process is gone
+    bool demAlive() const;
 
 public:
 

@@ -1,0 +1,176 @@
+"""Strong scaling of the coupled fluid from 1 to 2 MPI ranks on about 200,000 cells.
+
+The scene is the default coupled spheres scene (``scenes/quick_spheres.toml``: 4 m x 0.3 m x
+2.2 m, VOF water and air, the kernel void fraction 0.24 m wide) with ``coupled.cell_size =
+0.025`` m (160 x 12 x 88 = 168,960 cells; the cell size must divide the domain) and a short
+end time, run with the serial exchange order (the DEM waits while the fluid advances, so the
+ranks have the cores to themselves) on ``coupled.n_procs`` = 1 and 2, alternately,
+``--repeats`` times each, every run from the same cached packing. Per run, from
+``timings.json``: the DEM's wait for the fluid per macro step (the fluid's wall time per
+coupling step; the median over the macro steps after the first two, which hold the solver's
+start), the solver's CPU time over all ranks, the exchange's reading and writing per macro
+step (on 2 ranks it includes splitting and assembling the messages by
+``cellProcAddressing``), decomposePar and reconstructPar. The table gives the median over
+the repeats, the speed-up and the parallel efficiency, with the load average before and
+after. Writes ``docs/bench/coupled_mpi.{csv,md}``.
+
+Usage: ``python bench/coupled_mpi.py [--repeats 2] [--end 0.04] [--root FOLDER]``
+(``make bench-mpi``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime
+import json
+import math
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from coupling.foam.case import cell_count  # noqa: E402
+from coupling.runs.coupled_driver import CoupledRun  # noqa: E402
+from coupling.scene.schema import scene_from_dict  # noqa: E402
+
+DOCS = ROOT / "docs" / "bench"
+SCENE = ROOT / "scenes" / "quick_spheres.toml"
+CELL_SIZE = 0.025
+#: Macro steps left out at the start of each run (the solver's start, the first solve).
+SKIP_STEPS = 2
+
+
+def scene(n_procs, end):
+    """The quick spheres scene on ``n_procs`` fluid ranks at :data:`CELL_SIZE`."""
+    data = tomllib.loads(SCENE.read_text())
+    data["name"] = f"quick_spheres_np{n_procs}"
+    data["time"]["end"] = end
+    data["time"]["output_interval"] = end
+    data["run"] = {"checkpoint_interval": 0.0}
+    data["coupled"].update(cell_size=CELL_SIZE, n_procs=n_procs, concurrent=False)
+    return scene_from_dict(data, SCENE)
+
+
+def one_run(n_procs, end, folder):
+    """Run once; return the row of numbers of :func:`measure`."""
+    run = CoupledRun(scene(n_procs, end), folder, overwrite=True, vtk=False)
+    t0 = time.monotonic()
+    run.run()
+    wall = time.monotonic() - t0
+    summary = json.loads((Path(folder) / "timings.json").read_text())
+    steps = summary["steps"][SKIP_STEPS:]
+    totals = summary["totals"]
+    return {
+        "n_procs": n_procs,
+        "macro_steps": len(summary["steps"]),
+        "fluid_s_per_step": statistics.median(s["fluid_wait_s"] for s in steps),
+        "exchange_s_per_step": statistics.median(s["exchange_io_s"] for s in steps),
+        "mapping_s_per_step": statistics.median(s["mapping_s"] for s in steps),
+        "solver_cpu_s": totals["fluid_cpu_s"],
+        "loop_s": totals["loop_s"],
+        "case_s": totals["case_s"],
+        "reconstruct_s": totals.get("reconstruct_s", 0.0),
+        "wall_s": wall,
+    }
+
+
+def _commit():
+    """The checkout's short commit, with ``+changes`` when tracked files differ from it."""
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD"], cwd=ROOT).returncode != 0
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+changes" if dirty else "")
+
+
+def _median_rows(rows):
+    out = {}
+    for n in sorted({r["n_procs"] for r in rows}):
+        mine = [r for r in rows if r["n_procs"] == n]
+        med = {k: statistics.median(r[k] for r in mine) for k in mine[0]}
+        med["n_procs"] = n
+        med["repeats"] = len(mine)
+        med["spread"] = max(r["fluid_s_per_step"] for r in mine) - min(
+            r["fluid_s_per_step"] for r in mine
+        )
+        out[n] = med
+    return out
+
+
+def write(rows, load, args, n_cells):
+    """Write the csv of every run and the markdown table of the medians."""
+    DOCS.mkdir(parents=True, exist_ok=True)
+    with open(DOCS / "coupled_mpi.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    med = _median_rows(rows)
+    base = med[1]["fluid_s_per_step"]
+    lines = [
+        "# Coupled fluid on MPI ranks: strong scaling 1 -> 2 ranks",
+        "",
+        f"Generated {datetime.date.today().isoformat()} at commit {_commit()} by `python "
+        f"bench/coupled_mpi.py --repeats {args.repeats} --end {args.end}`; load average "
+        f"{load[0]:.2f} before and {load[1]:.2f} after, {os.cpu_count()} cores. Scene: "
+        f"`scenes/quick_spheres.toml` with `coupled.cell_size = {CELL_SIZE}` ({n_cells} "
+        "cells), serial exchange order, every run from the same cached packing; medians over "
+        "the repeats (runs alternate 1, 2, 1, 2 ranks), per macro step over the steps after "
+        f"the first {SKIP_STEPS}.",
+        "",
+        "| ranks | fluid wall s per macro step | speed-up | efficiency | spread over repeats, s "
+        "| exchange s per step | mapping s per step | solver CPU s (all ranks) | loop s "
+        "| decompose + case s | reconstruct s | repeats |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for n, m in med.items():
+        speed = base / m["fluid_s_per_step"]
+        lines.append(
+            f"| {n} | {m['fluid_s_per_step']:.4g} | {speed:.2f} | {speed / n:.2f} | "
+            f"{m['spread']:.2g} | {m['exchange_s_per_step']:.3g} | "
+            f"{m['mapping_s_per_step']:.3g} | {m['solver_cpu_s']:.1f} | {m['loop_s']:.1f} | "
+            f"{m['case_s']:.1f} | {m['reconstruct_s']:.1f} | {m['repeats']} |"
+        )
+    (DOCS / "coupled_mpi.md").write_text("\n".join(lines) + "\n")
+    return lines
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--end", type=float, default=0.04, help="simulated time per run, s")
+    ap.add_argument("--root", type=Path, default=None, help="run folders (default: a temp)")
+    args = ap.parse_args(argv)
+    root = args.root or Path(tempfile.mkdtemp(prefix="bench_mpi_"))
+    load0 = os.getloadavg()[0]
+    rows = []
+    for k in range(args.repeats):
+        for n in (1, 2):
+            row = one_run(n, args.end, root / f"np{n}_r{k}")
+            print(json.dumps(row), flush=True)
+            rows.append(row)
+    print("\n".join(write(rows, (load0, os.getloadavg()[0]), args, bench_cells())))
+    return 0
+
+
+def bench_cells():
+    """The fluid cell count of the bench scene."""
+    return math.prod(cell_count(e, CELL_SIZE) for e in scene(1, 0.01).domain.extent)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
