@@ -189,8 +189,8 @@ class DecomposedEndpoints:
         The decomposed case (``processor<r>`` folders with ``constant/polyMesh/
         cellProcAddressing``).
     exchange_dir : str or Path or None
-        The case's ``exchangeDir`` (relative: inside each processor folder, as the solver
-        resolves it).
+        The case's ``exchangeDir``, relative (inside each processor folder, as the solver
+        resolves it; an absolute one raises ValueError, as the solver refuses it).
 
     Attributes
     ----------
@@ -201,6 +201,11 @@ class DecomposedEndpoints:
     """
 
     def __init__(self, case_dir: Path, exchange_dir: str | Path | None = None):
+        if exchange_dir is not None and Path(exchange_dir).is_absolute():
+            raise ValueError(
+                f"exchange folder {exchange_dir} is absolute: one folder for every rank (the "
+                "solver refuses it in parallel); give it relative to the case"
+            )
         case_dir = Path(case_dir)
         self.addressing = read_cell_proc_addressing(case_dir)
         procs = processor_dirs(case_dir)

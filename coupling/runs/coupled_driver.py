@@ -774,7 +774,7 @@ class CoupledRun:
     def _prepare_fluid_restart(self, case_dir, n, fluid_time):
         """Make the case restart at macro step ``n``: later time folders and every exchange
         message go (``startFrom latestTime`` then picks the checkpoint's folder)."""
-        roots = time_roots(case_dir) if self.split is not None else [case_dir]
+        roots = self._time_roots(case_dir)
         for root in roots:
             folder = root / fluid_time
             step = self._fluid_state_step(folder)
@@ -808,6 +808,11 @@ class CoupledRun:
                     if entry.is_file() and entry.suffix in (".json", ".bin", ".tmp"):
                         entry.unlink()
 
+    def _time_roots(self, case_dir):
+        """The folders holding the solver's time folders: every ``processor<r>`` of a
+        decomposed case, else the case."""
+        return time_roots(case_dir) if self.split is not None else [Path(case_dir)]
+
     @staticmethod
     def _fluid_state_step(folder):
         """The exchange step in ``folder/uniform/demExchange``, or None without one."""
@@ -821,7 +826,7 @@ class CoupledRun:
     def _fluid_time_folder(self, case_dir, n):
         """The solver's time folder of macro step ``n`` (written, with its restart state)."""
         t_n = n * self.dt_macro
-        roots = time_roots(case_dir) if self.split is not None else [case_dir]
+        roots = self._time_roots(case_dir)
         for t, path in time_directories(roots[0]):
             if abs(t - t_n) <= 1e-9 * max(self.dt_macro, abs(t_n)):
                 if all(self._fluid_state_step(root / path.name) == n for root in roots):

@@ -71,6 +71,13 @@ if (!exchangeDir.isAbsolute())
 {
     exchangeDir = runTime.path()/exchangeDir;
 }
+else if (exchangeMode && Pstream::parRun())
+{
+    FatalIOErrorInFunction(couplingProperties)
+        << "exchangeDir " << exchangeDir << " is absolute: one folder for every rank; in "
+        << "parallel give it relative to the case (rank N: processorN/<exchangeDir>)"
+        << exit(FatalIOError);
+}
 
 if (resolved && !coupled)
 {
