@@ -17,11 +17,13 @@ and compacted; only a build where some row outgrows it scans a second time. Meas
 quick gravel's packed block (11,200 spheres of 5-sphere clumps, one thread, 2026-12-18): a
 build took 75 ms with cut-off cells and a count pass before the fill pass, 28 ms now.
 
-Which cells a sphere scans (:func:`cell_offsets`): along a non-periodic axis the cells -1, 0
-and +1 from its own that exist, whatever the number of cells (with 2 cells a half-list pair
-whose lower-index sphere sits in the upper cell needs the offset -1); along the periodic
-axis -1, 0, +1 modulo the count when there are 3 cells or more, else each of the 1 or 2
-cells exactly once (offsets -1 and +1 name the same cell there).
+Which cells a sphere scans on cells of the cut-off (the device path, :mod:`dem.cuda`, with
+:func:`cell_offsets`; the list here does the same with its reach, :func:`reach_offsets`):
+along a non-periodic axis the cells -1, 0 and +1 from its own that exist, whatever the
+number of cells (with 2 cells a half-list pair whose lower-index sphere sits in the upper
+cell needs the offset -1); along the periodic axis -1, 0, +1 modulo the count when there are
+3 cells or more, else each of the 1 or 2 cells exactly once (offsets -1 and +1 name the same
+cell there).
 
 The contact history of the old list is carried to the new one by a merge of the two sorted
 rows (history of pairs that are no longer listed is dropped: they are apart by more than

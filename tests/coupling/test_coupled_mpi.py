@@ -133,7 +133,7 @@ def test_two_ranks_follow_the_one_rank_trajectories(runs):
     assert not _ranks(case)
 
 
-def test_two_ranks_sigint_then_resume_is_the_same_run(tmp_path, runs):
+def test_two_ranks_sigint_then_resume_is_the_same_run(tmp_path, runs, monkeypatch):
     import coupling.runs.coupled_driver as drv
     from coupling.foam.fields import read_internal_field
     from coupling.runs.checkpoint import CHECKPOINT, load_checkpoint
@@ -149,12 +149,10 @@ def test_two_ranks_sigint_then_resume_is_the_same_run(tmp_path, runs):
         return real(self, n, *args)
 
     run = _coupled(scene, out)
-    drv.CoupledRun._macro_step = ctrl_c
-    try:
-        with pytest.raises(RunInterrupted):
-            run.run()
-    finally:
-        drv.CoupledRun._macro_step = real
+    monkeypatch.setattr(drv.CoupledRun, "_macro_step", ctrl_c)
+    with pytest.raises(RunInterrupted):
+        run.run()
+    monkeypatch.undo()
     assert run.solver.returncode == 0 and not _ranks(out / "fluid")
     meta = load_checkpoint(out / CHECKPOINT)["meta"]
     assert meta["macro_step"] == 24 and meta["fluid_time"] == "0.024"
