@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import tomllib
@@ -25,19 +26,17 @@ from coupling.scene.schema import load_scene, scene_from_dict
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes" / "examples"
 
+_spec = importlib.util.spec_from_file_location(
+    "coupled_cloud_bodies", Path(__file__).resolve().parents[1] / "coupling" / "cloud_bodies.py"
+)
+clouds = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(clouds)
+
 
 def _cloud_scene(n=24, seed=7, **time):
     """The slice scene with a seeded, non-overlapping cloud of 5 mm spheres."""
     data = tomllib.loads((SCENES / "coupled_cloud_slice.toml").read_text())
-    rng = np.random.default_rng(seed)
-    pos = []
-    while len(pos) < n:
-        p = rng.uniform((0.03, 0.01, 0.06), (0.17, 0.09, 0.18))
-        if all(np.linalg.norm(p - q) > 0.012 for q in pos):
-            pos.append(p)
-    data["particles"]["bodies"] = [
-        {"position": [float(x) for x in p], "diameter": 0.005} for p in pos
-    ]
+    data["particles"]["bodies"] = clouds.cloud_bodies(n, seed)
     data["time"].update(time)
     return scene_from_dict(data, SCENES / "coupled_cloud_slice.toml")
 

@@ -20,6 +20,7 @@ mesh is split 2 x 1 x 1 (250 cells each).
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -40,19 +41,17 @@ MARKER = "gravelfoam-run.json"
 #: Largest position difference between 1 and 2 ranks, as a fraction of the displacement.
 RANKS_POSITION_RTOL = 1e-6
 
+_spec = importlib.util.spec_from_file_location(
+    "coupled_cloud_bodies", Path(__file__).resolve().parents[1] / "coupling" / "cloud_bodies.py"
+)
+clouds = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(clouds)
+
 
 def write_scene(folder: Path, n_procs: int, n=24, seed=7, end=0.05) -> Path:
     """The cloud slice with ``n`` seeded 5 mm spheres on ``n_procs`` fluid ranks."""
     data = tomllib.loads(SCENE.read_text())
-    rng = np.random.default_rng(seed)
-    pos = []
-    while len(pos) < n:
-        p = rng.uniform((0.03, 0.01, 0.06), (0.17, 0.09, 0.18))
-        if all(np.linalg.norm(p - q) > 0.012 for q in pos):
-            pos.append(p)
-    data["particles"]["bodies"] = [
-        {"position": [float(x) for x in p], "diameter": 0.005} for p in pos
-    ]
+    data["particles"]["bodies"] = clouds.cloud_bodies(n, seed)
     data["time"].update(end=end)
     data["run"] = {"checkpoint_interval": 0.01}
     data["coupled"]["n_procs"] = n_procs

@@ -16,6 +16,7 @@ settling velocity at the end must agree within 5 %.
 
 from __future__ import annotations
 
+import importlib.util
 import re
 import tomllib
 from pathlib import Path
@@ -26,20 +27,20 @@ import pytest
 from coupling.scene.schema import scene_from_dict
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes" / "examples"
+
+_spec = importlib.util.spec_from_file_location(
+    "coupled_cloud_bodies", Path(__file__).resolve().parents[1] / "coupling" / "cloud_bodies.py"
+)
+clouds = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(clouds)
 _COURANT = re.compile(r"^Courant Number mean: \S+ max: (\S+)", re.MULTILINE)
 
 
 def _scene(steps_per_macro):
     data = tomllib.loads((SCENES / "coupled_cloud_slice.toml").read_text())
-    rng = np.random.default_rng(11)
-    pos = []
-    while len(pos) < 24:
-        p = rng.uniform((0.03, 0.01, 0.10), (0.17, 0.09, 0.17))
-        if all(np.linalg.norm(p - q) > 0.012 for q in pos):
-            pos.append(p)
-    data["particles"]["bodies"] = [
-        {"position": [float(x) for x in p], "diameter": 0.005} for p in pos
-    ]
+    data["particles"]["bodies"] = clouds.cloud_bodies(
+        24, 11, (0.03, 0.01, 0.10), (0.17, 0.09, 0.17)
+    )
     data["time"]["end"] = 0.08
     data["time"]["output_interval"] = 0.02
     data["fluid_properties"]["water_level"] = 0.2

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import tomllib
 from pathlib import Path
 
@@ -19,6 +20,12 @@ import numpy as np
 import pytest
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes" / "examples"
+
+_spec = importlib.util.spec_from_file_location(
+    "coupled_cloud_bodies", Path(__file__).resolve().parents[1] / "coupling" / "cloud_bodies.py"
+)
+clouds = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(clouds)
 #: Lower corner of the test's domain, m: off the origin along every axis.
 LOWER = np.array([0.3, 0.2, 0.1])
 
@@ -28,18 +35,13 @@ def _moved_cloud_scene(n=6, seed=7):
     from coupling.scene.schema import scene_from_dict
 
     data = tomllib.loads((SCENES / "coupled_cloud_slice.toml").read_text())
-    rng = np.random.default_rng(seed)
-    pos = []
-    while len(pos) < n:
-        p = rng.uniform((0.03, 0.01, 0.06), (0.17, 0.09, 0.18))
-        if all(np.linalg.norm(p - q) > 0.012 for q in pos):
-            pos.append(p)
     data["domain"]["lower"] = LOWER.tolist()
     data["domain"]["upper"] = (np.array(data["domain"]["upper"]) + LOWER).tolist()
     data["walls"][0]["point"] = LOWER.tolist()
     data["fluid_properties"]["water_level"] += float(LOWER[2])
     data["particles"]["bodies"] = [
-        {"position": (p + LOWER).tolist(), "diameter": 0.005} for p in pos
+        {**b, "position": (np.asarray(b["position"]) + LOWER).tolist()}
+        for b in clouds.cloud_bodies(n, seed)
     ]
     return scene_from_dict(data, SCENES / "coupled_cloud_slice.toml")
 

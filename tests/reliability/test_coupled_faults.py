@@ -23,6 +23,7 @@ every 5 ms and a checkpoint every 10 ms: a few seconds per run.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -39,6 +40,12 @@ from dem.output import read_particle_file
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENES = ROOT / "scenes" / "examples"
+
+_spec = importlib.util.spec_from_file_location(
+    "coupled_cloud_bodies", Path(__file__).resolve().parents[1] / "coupling" / "cloud_bodies.py"
+)
+clouds = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(clouds)
 MARKER = "gravelfoam-run.json"
 
 pytestmark = pytest.mark.openfoam
@@ -48,13 +55,7 @@ def write_scene(folder: Path, n=6, seed=7, bodies=None, **run) -> Path:
     """The cloud slice with ``n`` seeded 5 mm spheres, 30 ms, as a scene file in ``folder``."""
     data = tomllib.loads((SCENES / "coupled_cloud_slice.toml").read_text())
     if bodies is None:
-        rng = np.random.default_rng(seed)
-        pos = []
-        while len(pos) < n:
-            p = rng.uniform((0.03, 0.01, 0.10), (0.17, 0.09, 0.16))
-            if all(np.linalg.norm(p - q) > 0.012 for q in pos):
-                pos.append(p)
-        bodies = [{"position": [float(x) for x in p], "diameter": 0.005} for p in pos]
+        bodies = clouds.cloud_bodies(n, seed, (0.03, 0.01, 0.10), (0.17, 0.09, 0.16))
     data["particles"]["bodies"] = bodies
     data["time"].update(end=0.03, output_interval=0.005)
     data["run"] = {"checkpoint_interval": 0.01, **run}
