@@ -58,6 +58,10 @@ Checkpoints, resume, faults:
 * SIGINT/SIGTERM: at the start of the next macro step the solver gets ``"stop"`` (it writes
   its time folder and exits 0), a final checkpoint is written, the marker says
   ``"interrupted"`` and :class:`coupling.runs.dem_driver.RunInterrupted` is raised.
+* ``time.until_rest``: the rest watch of the DEM driver (:mod:`dem.rest`) sees every output
+  frame; once the deposit has been at rest for ``time.rest_hold`` the solver gets ``"stop"``
+  as the next message (a concurrent run sends no message ahead at that frame), the final
+  checkpoint is written and the marker records when the deposit came to rest.
 * the solver dying (killed, crashed) or not answering: :class:`coupling.foam.errors.FoamAppError`
   naming demInterFoam, its exit status and log tail, and the last checkpoint kept; the
   fields it sends are checked every step: a non-finite value or a speed above
@@ -318,12 +322,6 @@ class CoupledRun:
     ):
         if scene.fluid != "coupled" or scene.coupled is None:
             raise SceneError(f'{scene.name}: CoupledRun needs fluid = "coupled"')
-        if scene.time.until_rest:
-            raise SceneError(
-                f"{scene.source_path}: time.until_rest = true: not available with "
-                'fluid = "coupled" (the run goes to time.end); allowed with fluid = "none" or '
-                '"quiescent"'
-            )
         self.scene = scene
         self.cfg = scene.coupled
         self.out = Path(out_dir)
@@ -377,6 +375,12 @@ class CoupledRun:
         self._next_step = 0  # the macro step the time loop does next
         self._pending = None  # macro step whose checkpoint waits for the fluid's fields
         self._case_dir = self._scene_text = None
+        #: with ``time.until_rest``: the rest watch of the run (:meth:`_start_rest_watch`)
+        self.rest = None
+        #: with ``time.until_rest``: the macro step -> "at rest" answer of each frame
+        self._rest_at = {}
+        #: with ``time.until_rest``: when the run stopped at rest (None: it ran to the end)
+        self.stopped_at_rest = None
         #: bodies, steps, cells and memory (:func:`coupling.scene.budget.check_run`)
         self.estimate = None
         #: the bodies' speed scale, m/s (:meth:`preflight`)
@@ -743,6 +747,7 @@ class CoupledRun:
                 overhead_fraction=summary["overhead_fraction"],
                 coupling_loss=summary["coupling_loss"],
                 n_steps=sim.n_steps,
+                **({} if self.stopped_at_rest is None else {"at_rest": self.stopped_at_rest}),
             )
         return h5
 
@@ -764,6 +769,7 @@ class CoupledRun:
         self._prepare_fluid_restart(self.out / FLUID_DIR, n, str(meta["fluid_time"]))
         self.order.resumed(meta)
         self.exchange_forces.resumed(meta)
+        self.dem.resumed_quiet_since = meta.get("rest_quiet_since")
         self._last_checkpoint = (n, sim.time)
         self._log(
             f"resuming from {path.name} at t = {sim.time:.6g} s (macro step {n}, fluid time "
@@ -849,6 +855,8 @@ class CoupledRun:
         }
         meta.update(self.order.checkpoint_meta())
         meta.update(self.exchange_forces.checkpoint_meta())
+        if self.rest is not None and self.rest.quiet_since is not None:
+            meta["rest_quiet_since"] = self.rest.quiet_since  # a resume goes on counting
         save_checkpoint(sim, self.out, meta=meta)
         self._last_checkpoint = (n, sim.time)
         self._schedule.taken(sim.time)
@@ -912,6 +920,7 @@ class CoupledRun:
         h5 = self.out / "particles.h5"
         wall0 = time.monotonic()
         self._schedule = CheckpointSchedule(self.scene.run.checkpoint_interval, sim.time)
+        self.rest = self.dem.rest_watch(sim)
         self.progress.restart(sim.time)
         with ParticleFileWriter(
             h5,
@@ -982,7 +991,7 @@ class CoupledRun:
                 self._interrupt(n, sim, vf, case_dir, ends, solver, scene_text)
 
         def finish():
-            end = self.n_macro
+            end = self._next_step  # time.end, or the frame at which the deposit is at rest
             with self._fluid_guard(end, ends, solver):
                 # the fluid reached the end (its time folder is written); its last message
                 # is not used: dropped once the solver is gone
@@ -1000,10 +1009,13 @@ class CoupledRun:
         """The callbacks of each output frame (:class:`coupling.runs.loop.TimeLoop`), in order.
 
         1. the frame goes into ``particles.h5`` (its time is ``output_s``);
-        2. a checkpoint due at the frame's macro step (not the last: that one follows the
+        2. with ``time.until_rest``, the rest watch (:meth:`at_rest`); at rest the run says
+           so and the loop ends after this frame (``finish`` then stops the solver there and
+           writes the final checkpoint);
+        3. a checkpoint due at the frame's macro step (not the last: that one follows the
            solver's stop) is taken once the fluid's fields of that step arrived (the solver
            writes its time folder before them: :meth:`_received`);
-        3. the progress line.
+        4. the progress line.
 
         (Bodies that left the domain are handled in every macro step, by :attr:`order`.)
 
@@ -1020,15 +1032,36 @@ class CoupledRun:
             write_frame(writer, sim)
             self.timings["output_s"] += time.monotonic() - t
 
+        def rest(frame):
+            frame.at_rest = self.at_rest(frames[frame.index], sim)
+            if frame.at_rest:
+                self.stopped_at_rest = self.dem.rest_message(self.rest, sim.time)
+                frame.stop = True
+
         def checkpoint(frame):
             m = frames[frame.index]
-            if m < self.n_macro and self._checkpoint_due(m):
+            if m < self.n_macro and not frame.stop and self._checkpoint_due(m):
                 self._pending = m
 
         def progress(frame):
             self.progress.update(sim.time, self._progress_extra())
 
-        return [output, checkpoint, progress]
+        return [output, rest, checkpoint, progress]
+
+    def at_rest(self, m, sim):
+        """True if ``time.until_rest`` stops the run at macro step ``m`` (``sim`` there).
+
+        The rest watch (:class:`dem.rest.RestWatch`) sees each output frame once, whoever asks
+        first: a concurrent run asks at the end of macro step ``m - 1``, before it would send
+        message ``m`` ahead (a run that stops at ``m`` sends none, so that the solver's
+        ``stop`` can be message ``m``); the frame's callback asks after it. Steps that are
+        not output frames are never at rest.
+        """
+        if self.rest is None or not (m == 0 or self._is_output(m)):
+            return False
+        if m not in self._rest_at:
+            self._rest_at[m] = self.rest.update(sim.time, sim.snapshot()["velocity"])
+        return self._rest_at[m]
 
     def _received(self, n, sim):
         """After the fluid fields of step ``n`` were read and checked: the checkpoint of

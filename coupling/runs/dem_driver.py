@@ -498,7 +498,7 @@ class DemRun:
 
     def rest_message(self, watch, t):
         """Say that the run stops at rest (progress line); returns the marker's record."""
-        self.progress.message(
+        self._message(
             f"at rest since t = {watch.quiet_since:.4g} s (kinetic energy below "
             f"{watch.threshold:.3g} J, RMS speed < {watch.v_rest:.3g} m/s, for "
             f"{self.scene.time.rest_hold:.3g} s): stopping at t = {t:.4g} s of at most "

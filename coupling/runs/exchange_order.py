@@ -125,8 +125,9 @@ class ConcurrentOrder:
         message waiting and never waits for the mapping. Message n itself goes out here only
         when the step before did not send it (the first step, a resumed run: from the
         coefficients in the checkpoint, or after a step that stopped early); a pending
-        SIGINT/SIGTERM or bodies removed from the domain keep the next message back, so that
-        the run can stop, or map again, at t_n+1.
+        SIGINT/SIGTERM, bodies removed from the domain or a deposit at rest
+        (``time.until_rest``: :meth:`coupling.runs.coupled_driver.CoupledRun.at_rest`) keep
+        the next message back, so that the run can stop, or map again, at t_n+1.
         """
         clock = time.monotonic
         if self.sent_ahead != n:
@@ -139,7 +140,12 @@ class ConcurrentOrder:
         keep = run.dem.check_domain(sim)  # run.stop_on_leave; the next step maps what is left
         # (removed bodies renumber the rest: the next message then takes its own step's)
         self.beta_sent = beta_user if keep is None else None
-        ahead = n + 1 < run.n_macro and keep is None and run.dem.signals.signum is None
+        ahead = (
+            n + 1 < run.n_macro
+            and keep is None
+            and run.dem.signals.signum is None
+            and not run.at_rest(n + 1, sim)
+        )
         if ahead:
             t = clock()
             ends.outgoing.wait_taken(n, run.exchange_timeout, peer=solver)

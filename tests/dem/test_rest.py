@@ -1,5 +1,6 @@
 """Runs to rest (:mod:`dem.rest`, ``time.until_rest``): the rest criterion on known motions, a
-run that stops once its deposit is at rest, and the refusals of bad settings."""
+run that stops once its deposit is at rest, and the refusals of bad settings (the coupled run
+that stops at rest is in tests/coupling/test_coupled_rest.py)."""
 
 from __future__ import annotations
 
@@ -86,17 +87,4 @@ def test_bad_rest_settings_are_refused(tmp_path, capsys):
     assert main(["run", str(scene), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "time.rest_hold = 0.01" in err and "0.02" in err
-    assert not out.exists()
-
-
-def test_until_rest_is_refused_for_a_coupled_scene(tmp_path, capsys):
-    data = copy.deepcopy(DROP)
-    data.update(fluid="coupled", coupled={"cell_size": 0.05, "fluid_dt": 1e-3})
-    data["fluid_properties"] = {"water_level": 0.3}
-    scene = tmp_path / "coupled.toml"
-    scene.write_text(dumps_toml(data))
-    out = tmp_path / "out"
-    assert main(["run", str(scene), "--out", str(out)]) == 2
-    err = capsys.readouterr().err
-    assert "time.until_rest = true" in err and 'fluid = "coupled"' in err
     assert not out.exists()
