@@ -5,9 +5,10 @@ its metrics (``metrics.json``), figures (PNG) and ``report.md`` go to ``DIR/resu
 (created); a run folder that holds a coupled run's fluid case (``fluid/case.foam``) also
 gets the fluid figure of :mod:`postprocess.fluid`. With two folders (e.g. the spheres run
 and the gravel run) each report also shows the other run's numbers. ``--twin TWIN [TWIN2]``
-names the quiescent-water twin of each folder (:mod:`postprocess.twin`; its
-``results/metrics.json`` if it has one, else it is analysed), and each report gets the
-section that sets its metrics beside its twin's. ``--reference`` names the paper's reference
+names the quiescent-water twin of each folder, in the same order, ``-`` for a folder without
+one (:mod:`postprocess.twin`; its ``results/metrics.json`` if it has one, else it is
+analysed), and the report of each folder with a twin gets the section that sets its metrics
+beside its twin's. ``--reference`` names the paper's reference
 TOML (default ``postprocess/paper_results.toml`` (shipped with the
 package); a missing file leaves the paper column empty). Returns 0 on success, 2 on a usage
 error or a run file that cannot be read (missing, empty, not HDF5, truncated, foreign, no
@@ -64,10 +65,15 @@ def build_parser():
         metavar="TWIN",
         type=Path,
         default=None,
-        help="the quiescent-water twin of each run folder, in the same order",
+        help="the quiescent-water twin of each run folder, in the same order; - for a folder "
+        "without one",
     )
     p.add_argument("--no-figures", action="store_true", help="write metrics and report only")
     return p
+
+
+#: The ``--twin`` entry of a run folder that has no twin.
+NO_TWIN = "-"
 
 
 class _FolderError(ValueError):
@@ -148,13 +154,13 @@ def main(argv=None):
     if args.twin is not None and len(args.twin) != len(args.dirs):
         print(
             f"gravelfoam: error: post: --twin names {len(args.twin)} folder(s) for "
-            f"{len(args.dirs)} run folder(s): give one twin per run folder",
+            f"{len(args.dirs)} run folder(s): give one twin per run folder ({NO_TWIN} for none)",
             file=sys.stderr,
         )
         return 2
     try:
         dirs = [_check_dir(d) for d in args.dirs]
-        twins = [_check_dir(d) for d in args.twin] if args.twin else []
+        twins = [None if str(d) == NO_TWIN else _check_dir(d) for d in args.twin or ()]
     except _FolderError as exc:
         print(f"gravelfoam: error: post: {exc}", file=sys.stderr)
         return 2
@@ -170,7 +176,7 @@ def main(argv=None):
         twin_metrics = []
         for d in twins:
             try:
-                twin_metrics.append(_twin_metrics(d, args.gap))
+                twin_metrics.append(None if d is None else _twin_metrics(d, args.gap))
             except ParticleFileError as exc:
                 print(f"gravelfoam: error: {exc}", file=sys.stderr)
                 return 2
@@ -204,7 +210,7 @@ def main(argv=None):
                 other = analyses[1 - k]
                 other_figs = (other.folder / RESULTS_DIR, figures[1 - k])
             sections = ()
-            if twin_metrics:
+            if twin_metrics and twin_metrics[k] is not None:
                 from postprocess.twin import pair_section
 
                 sections = pair_section(a.metrics, twin_metrics[k], twins[k])

@@ -209,8 +209,7 @@ def _case(args):
     )
     if todo or any(not case.report_path(j.folder).is_file() for j in jobs):
         for dirs in groups:
-            twins = [twin_of[d] for d in dirs if d in twin_of]
-            status = _post(dirs, args.reference, twins if len(twins) == len(dirs) else None)
+            status = _post(dirs, args.reference, [twin_of.get(d) for d in dirs])
             if status != 0:
                 return status
     if args.seeds > 1:
@@ -235,13 +234,15 @@ def _case(args):
 
 
 def _post(dirs, reference, twins=None):
+    """``gravelfoam post`` on ``dirs``; ``twins`` holds each folder's twin or None."""
+    from postprocess.cli import NO_TWIN
     from postprocess.cli import main as post_main
 
     argv = [str(d) for d in dirs]
     if reference:
         argv += ["--reference", str(reference)]
-    if twins:
-        argv += ["--twin", *[str(d) for d in twins]]
+    if any(t is not None for t in twins or ()):
+        argv += ["--twin", *[NO_TWIN if t is None else str(t) for t in twins]]
     return post_main(argv)
 
 

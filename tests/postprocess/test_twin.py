@@ -107,3 +107,22 @@ def test_the_ensemble_pairs_each_coupled_scene_with_its_twin(tmp_path, syn):
     text = write_ensemble(tmp_path, members, None, twins).read_text()
     assert "### s against its quiescent twin s_quiescent_twin (paired by seed, 3 pairs)" in text
     assert "## g - s" in text
+
+
+def test_post_gives_the_twin_section_only_to_the_folder_that_has_a_twin(tmp_path, syn):
+    """``gravelfoam post A B --twin TA -``: a pair of one coupled and one uncoupled scene (the
+    twin of A is a run of the same synthetic collapse; B has none)."""
+    from postprocess.cli import main
+
+    a, b, ta = (tmp_path / n for n in ("a", "b", "a_twin"))
+    for folder, seed in ((a, 0), (b, 1), (ta, 0)):
+        folder.mkdir()
+        syn.collapse_run(folder / "particles.h5", seed=seed)
+    assert main([str(a), str(b), "--twin", str(ta), "-", "--no-figures"]) == 0
+    heading = "## Does this scene need the CFD? The quiescent-water twin"
+    report_a = (a / "results" / "report.md").read_text()
+    assert heading in report_a and str(ta) in report_a
+    assert "do not start from the same packing" not in report_a
+    assert heading not in (b / "results" / "report.md").read_text()
+    # one entry per run folder, "-" included
+    assert main([str(a), str(b), "--twin", str(ta), "--no-figures"]) == 2
