@@ -17,7 +17,7 @@ JOBS ?= 0
 SEEDS ?= 1
 PYTEST_ARGS ?=
 
-.PHONY: setup venv openfoam liggghts case case-quiescent test bench bench-dem bench-scaling bench-mpi bench-gpu lint format clean
+.PHONY: setup venv openfoam liggghts case case-quiescent test bench bench-dem bench-scaling bench-mpi bench-mpi-wait bench-gpu lint format clean
 
 setup: venv openfoam
 
@@ -70,6 +70,14 @@ bench-scaling: setup
 # the coupled fluid on 1 and 2 MPI ranks, about 200,000 cells (docs/bench/coupled_mpi.md)
 bench-mpi: setup
 	$(PY) bench/coupled_mpi.py
+
+# CPU time of MPI ranks waiting in a collective: the cost of a gathered exchange
+# (docs/bench/mpi_idle_wait.md); mpicc comes with Debian's libopenmpi-dev
+bench-mpi-wait: venv
+	@command -v mpicc >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libopenmpi-dev; \
+	  else echo "mpicc is missing: run 'sudo apt-get install -y libopenmpi-dev'" >&2; exit 1; fi; }
+	$(PY) bench/mpi_idle_wait.py
 
 bench-dem: venv liggghts
 	$(PY) bench/bench_dem.py
