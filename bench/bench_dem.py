@@ -2,8 +2,15 @@
 
 Beds (made and settled by LIGGGHTS once, cached under ``out/bench/liggghts``): 32,000
 monodisperse spheres, d = 2 mm, E = 5 MPa, nu = 0.3, e = 0.5, mu = 0.5, rho = 2500 kg/m3,
-dt = 1e-5 s, skin 0.1 d, six walls; and 6,400 five-sphere clumps (32,000 spheres). Both codes
-start from the same positions at rest and run the same number of steps; each is timed on
+dt = 1e-5 s, skin 0.1 d, six walls; and 6,400 five-sphere clumps (32,000 spheres). A flowing
+collapse besides the settled beds: the packed 2 m x 2 m block of the paper-geometry slice
+(``scenes/slope_spheres_paper_slice_coupled.toml`` run dry: 8,890 spheres of 40-120 mm in a
+0.3 m periodic slice, E = 5e7 Pa, the scene's own DEM step and skin; packed by gravelfoam, or
+reused from the packing cache) with its gate gone, for ``--collapse-steps`` steps (1 s of the
+collapse by default, the fast phase, where list rebuilds are frequent); the one difference
+from the scene is that gravelfoam's dashpot uses the Hertz mapping of the restitution
+(``damping_mapping = "hertz"``), as LIGGGHTS' ``hertz`` model does. Both codes start from
+the same positions at rest and run the same number of steps; each is timed on
 its own loop only (set-up and JIT compilation excluded), with 1 and 2 threads / MPI ranks.
 Each pair of runs is repeated (3 times by default, who goes first alternating): LIGGGHTS'
 own time varied by +-10 % between single runs on this virtual machine, as much as the
@@ -11,13 +18,20 @@ difference being measured. Prints the medians of ns per particle-step (particle 
 and of the ratio LIGGGHTS / gravelfoam (> 1: gravelfoam is faster) with the ranges, and
 writes ``docs/bench/dem_vs_liggghts.{csv,md}``.
 
-Usage: ``python bench/bench_dem.py [--steps N] [--repeats K] [--quick]``.
+Usage: ``python bench/bench_dem.py [--steps N] [--collapse-steps N] [--repeats K] [--quick]
+[--beds NAME ...]``.
 """
 
 import argparse
 import csv
+import dataclasses
+import datetime
+import math
+import os
 import sys
+import tempfile
 import time
+import tomllib
 from pathlib import Path
 
 import numba
@@ -26,6 +40,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import liggghts_peer as lp  # noqa: E402
+import provenance  # noqa: E402
 
 from dem.material import ContactMaterial  # noqa: E402
 from dem.shapes import union_mass_properties  # noqa: E402
@@ -34,6 +49,8 @@ from dem.state import build_bodies, sphere_template  # noqa: E402
 from dem.walls import Wall  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
+#: The scene whose packed block collapses in the flowing bed (run dry).
+COLLAPSE_SCENE = ROOT / "scenes" / "slope_spheres_paper_slice_coupled.toml"
 WORK = ROOT / "out" / "bench" / "liggghts"
 DOCS = ROOT / "docs" / "bench"
 
@@ -68,9 +85,71 @@ def _walls(lo, hi):
     return walls
 
 
+def collapse_scene():
+    """:data:`COLLAPSE_SCENE` dry (``fluid = "none"``): its packing is the coupled scene's."""
+    from coupling.scene.schema import scene_from_dict
+
+    data = tomllib.loads(COLLAPSE_SCENE.read_text())
+    data["fluid"] = "none"
+    for key in ("coupled", "fluid_properties"):
+        data.pop(key, None)
+    return scene_from_dict(data, COLLAPSE_SCENE)
+
+
+def _collapse_run():
+    """The bodies of the scene's packed block (packed, or reused from the packing cache) and its
+    :class:`coupling.runs.dem_driver.DemRun` set for the bench: no gate, the Hertz dashpot
+    mapping (set after the packing, whose cache key holds the walls and the material)."""
+    from coupling.runs.dem_driver import DemRun
+
+    run = DemRun(collapse_scene(), Path(tempfile.gettempdir()) / "bench_collapse_unused")
+    (bodies, spheres), _ = run.bodies()
+    run.walls = [w for w in run.walls if math.isinf(w.remove_at)]
+    run.material = dataclasses.replace(run.material, damping_mapping="hertz")
+    return run, bodies, spheres
+
+
+def make_collapse_bed(work):
+    """Pack the scene's block (or reuse its cached packing) and store it for both codes."""
+    run, bodies, spheres = _collapse_run()
+    if spheres.n != bodies.position.shape[0] or np.abs(spheres.offset).max() > 1e-9:
+        raise SystemExit(
+            f"the collapse scene must be of single spheres ({spheres.n} spheres, "
+            f"{bodies.position.shape[0]} bodies, largest offset {np.abs(spheres.offset).max()} m)"
+        )
+    pos = np.asarray(bodies.position)
+    diam = 2.0 * np.asarray(spheres.radius)
+    m, s = run.material, run.scene
+    if m.rolling_friction != 0.0 or any(w.friction != m.friction for w in run.walls):
+        raise SystemExit("the collapse scene must have one friction and no rolling resistance")
+    planes = []
+    for w in run.walls:
+        if w.kind != "plane" or np.count_nonzero(w.normal) != 1:
+            raise SystemExit(f"wall {w.name}: the collapse bed takes axis-aligned planes only")
+        axis = int(np.flatnonzero(w.normal)[0])
+        planes.append((axis, float(w.point[axis])))
+    params = lp.GranularParameters(
+        m.youngs_modulus,
+        m.poisson_ratio,
+        m.restitution,
+        m.friction,
+        m.density,
+        run.dt,
+        s.neighbours.skin,
+    )
+    return lp.save_collapse_bed(
+        work, pos, diam, s.domain.lower, s.domain.upper, planes, params, COLLAPSE_SCENE.name
+    )
+
+
 def gravelfoam_simulation(bed_file, n_threads):
     """A Simulation of the stored bed, at rest, with the bed's contact parameters."""
     bed = lp.load_bed(bed_file)
+    if bed["params"]["kind"] == "collapse":
+        run, bodies, spheres = _collapse_run()
+        if not np.array_equal(2.0 * np.asarray(spheres.radius), bed["diameters"]):
+            raise SystemExit(f"{bed_file} is not this scene's packing: run the bench again")
+        return run.simulation(bodies, spheres, n_threads=n_threads)
     p = lp.bed_parameters(bed_file)
     d = bed["diameter"]
     if bed["params"]["kind"] == "spheres":
@@ -132,15 +211,31 @@ def main(argv=None):
     ap.add_argument(
         "--repeats", type=int, default=3, help="pairs of runs per bed and thread count (median)"
     )
+    ap.add_argument(
+        "--collapse-steps", type=int, default=14000, help="steps of the flowing collapse"
+    )
     ap.add_argument("--quick", action="store_true", help="spheres only, 1 thread/rank")
+    ap.add_argument(
+        "--beds",
+        nargs="+",
+        choices=("spheres", "clumps", "collapse"),
+        default=("spheres", "clumps", "collapse"),
+        help="which beds to time (default all)",
+    )
     args = ap.parse_args(argv)
     if not lp.liggghts_available():
         print("LIGGGHTS is not installed: apt-get install -y liggghts", file=sys.stderr)
         return 2
     WORK.mkdir(parents=True, exist_ok=True)
-    beds = {"spheres 32k": lp.make_settled_bed(WORK)}
-    if not args.quick:
+    load0 = os.getloadavg()[0]
+    beds, steps = {}, {}
+    if "spheres" in args.beds:
+        beds["spheres 32k"] = lp.make_settled_bed(WORK)
+    if "clumps" in args.beds and not args.quick:
         beds["5-sphere clumps 6.4k"] = lp.make_settled_clump_bed(WORK)
+    if "collapse" in args.beds and not args.quick:
+        beds["collapse, paper slice, 8.9k spheres"] = make_collapse_bed(WORK)
+        steps["collapse, paper slice, 8.9k spheres"] = args.collapse_steps
     threads = (1,) if args.quick else (1, 2)
     rows = []
     for label, bed in beds.items():
@@ -150,12 +245,14 @@ def main(argv=None):
             gs, ls, ratios = [], [], []
             for rep in range(args.repeats):
                 # alternate who goes first: a slow spell of the machine hits both codes
+                n_steps = steps.get(label, args.steps)
+                work = WORK / f"bench_{label[:6]}_np{k}"
                 if rep % 2 == 0:
-                    g = time_gravelfoam(bed, args.steps, k)
-                    lig = lp.time_liggghts(bed, args.steps, k, WORK / f"bench_{label[:6]}_np{k}")
+                    g = time_gravelfoam(bed, n_steps, k)
+                    lig = lp.time_liggghts(bed, n_steps, k, work)
                 else:
-                    lig = lp.time_liggghts(bed, args.steps, k, WORK / f"bench_{label[:6]}_np{k}")
-                    g = time_gravelfoam(bed, args.steps, k)
+                    lig = lp.time_liggghts(bed, n_steps, k, work)
+                    g = time_gravelfoam(bed, n_steps, k)
                 gs.append(g["ns_per_particle_step"])
                 ls.append(lig["ns_per_particle_step"])
                 ratios.append(ls[-1] / gs[-1])
@@ -172,7 +269,8 @@ def main(argv=None):
                     "repeats": args.repeats,
                     "gravelfoam_rebuilds": g["rebuilds"],
                     "gravelfoam_pairs_per_sphere": round(g["pairs_per_sphere"], 2),
-                    "steps": args.steps,
+                    "liggghts_rebuilds": lig.get("rebuilds"),
+                    "steps": n_steps,
                 }
             )
             print(
@@ -183,11 +281,20 @@ def main(argv=None):
                 flush=True,
             )
     DOCS.mkdir(parents=True, exist_ok=True)
-    with open(DOCS / "dem_vs_liggghts.csv", "w", newline="") as fh:
+    every = set(args.beds) == {"spheres", "clumps", "collapse"} and not args.quick
+    stem = "dem_vs_liggghts" if every else "dem_vs_liggghts_" + "_".join(sorted(args.beds))
+    with open(DOCS / f"{stem}.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    with open(DOCS / "dem_vs_liggghts.md", "w") as fh:
+    load1 = os.getloadavg()[0]
+    with open(DOCS / f"{stem}.md", "w") as fh:
+        fh.write(
+            f"Generated {datetime.date.today().isoformat()} at commit {provenance.commit()} "
+            f"by `python bench/bench_dem.py {' '.join(argv if argv is not None else sys.argv[1:])}`"
+            f"; load average {load0:.2f} before and {load1:.2f} after, "
+            f"{os.cpu_count()} cores, {lp.liggghts_version()}.\n\n"
+        )
         fh.write("| " + " | ".join(rows[0]) + " |\n|" + "---|" * len(rows[0]) + "\n")
         for r in rows:
             fh.write("| " + " | ".join(str(v) for v in r.values()) + " |\n")

@@ -33,7 +33,6 @@ import json
 import math
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -42,6 +41,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+import provenance  # noqa: E402
 
 from coupling.foam.case import cell_count  # noqa: E402
 from coupling.runs.coupled_driver import TIMING_KEYS, CoupledRun  # noqa: E402
@@ -90,22 +92,6 @@ def one_run(n_procs, end, folder, concurrent=False):
     }
 
 
-def _commit():
-    """The checkout's short commit, with ``+changes`` when tracked files differ from it."""
-    try:
-        head = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD"], cwd=ROOT).returncode != 0
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return head + ("+changes" if dirty else "")
-
-
 def _median_rows(rows, key):
     out = {}
     for n in sorted({r["n_procs"] for r in rows}):
@@ -134,7 +120,7 @@ def write(rows, load, args, n_cells):
     lines = [
         f"# Coupled fluid on MPI ranks: strong scaling 1 -> 2 ranks, {order} exchange order",
         "",
-        f"Generated {datetime.date.today().isoformat()} at commit {_commit()} by `python "
+        f"Generated {datetime.date.today().isoformat()} at commit {provenance.commit()} by `python "
         f"bench/coupled_mpi.py --repeats {args.repeats} --end {args.end}{flag}`; load average "
         f"{load[0]:.2f} before and {load[1]:.2f} after, {os.cpu_count()} cores. Scene: "
         f"`scenes/quick_spheres.toml` with `coupled.cell_size = {CELL_SIZE}` ({n_cells} "

@@ -30,6 +30,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+import provenance  # noqa: E402
 
 from coupling.foam.runner import mpirun_prefix  # noqa: E402
 
@@ -78,22 +81,6 @@ def with_busy(n_busy, fn):
             proc.wait()
 
 
-def _commit():
-    """The checkout's short commit, with ``+changes`` when tracked files differ from it."""
-    try:
-        head = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD"], cwd=ROOT).returncode != 0
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return head + ("+changes" if dirty else "")
-
-
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--ranks", type=int, default=2)
@@ -114,7 +101,7 @@ def main(argv=None):
     lines = [
         "# CPU time of MPI ranks waiting for rank 0",
         "",
-        f"Generated {datetime.date.today().isoformat()} at commit {_commit()} by `python "
+        f"Generated {datetime.date.today().isoformat()} at commit {provenance.commit()} by `python "
         f"bench/mpi_idle_wait.py --ranks {args.ranks} --wait {args.wait:g} --repeats "
         f"{args.repeats}`; load average {load0:.2f} before and {load1:.2f} after, "
         f"{cores} cores. Rank 0 sleeps {args.wait:g} s, ranks 1..{args.ranks - 1} "

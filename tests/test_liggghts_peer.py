@@ -41,6 +41,12 @@ Outpt time (%) = 0.0 (0.0)
 Other time (%) = 0.1 (20.0)
 
 Nlocal:    500 ave 500 max 500 min
+Histogram: 2 0 0 0 0 0 0 0 0 0
+
+Total # of neighbors = 4200
+Ave neighs/atom = 4.2
+Neighbor list builds = 7
+Dangerous builds = 0
 """
 
 
@@ -55,6 +61,7 @@ def test_parse_loop_timing_reads_last_block():
     assert timing["ns_per_particle_step"] == pytest.approx(250.0)
     assert timing["pair_time_fraction"] == pytest.approx(0.6)
     assert sum(timing["breakdown"].values()) == pytest.approx(1.0)
+    assert timing["rebuilds"] == 7
 
 
 def test_combine_loop_timings_sums_blocks_and_keeps_the_best():
@@ -71,6 +78,9 @@ def test_combine_loop_timings_sums_blocks_and_keeps_the_best():
     assert total["block_ns_per_particle_step"] == pytest.approx([250.0, 750.0])
     # time-weighted pair share: (0.5 * 0.6 + 1.5 * 0.8) / 2 = 0.75
     assert total["pair_time_fraction"] == pytest.approx(0.75)
+    assert total["rebuilds"] == 14
+    no_builds = _SAMPLE_LOG.replace("Neighbor list builds = 7\n", "")
+    assert peer.parse_loop_timing(no_builds)["rebuilds"] is None
 
 
 def test_parse_loop_timing_without_loop_line_raises():

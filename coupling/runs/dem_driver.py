@@ -253,8 +253,9 @@ class DemRun:
         d_max = max(p.diameters) if p.source == "generated" else float(np.max(p.diameter))
         return self.scene.neighbours.skin * d_max
 
-    def simulation(self, bodies, spheres):
-        """The :class:`dem.simulation.Simulation` of this scene for the given bodies."""
+    def simulation(self, bodies, spheres, n_threads=None):
+        """The :class:`dem.simulation.Simulation` of this scene for the given bodies
+        (``n_threads``: Numba threads, default the Simulation's choice)."""
         s = self.scene
         return Simulation(
             bodies,
@@ -269,6 +270,7 @@ class DemRun:
             skin=self._skin(),
             sort_every=s.neighbours.sort_every,
             max_speed=s.run.max_speed,
+            n_threads=n_threads,
         )
 
     # ------------------------------------------------------------------ running
