@@ -209,6 +209,38 @@ def test_small_bed_settles_is_cached_and_times(tmp_path):
     assert (tmp_path / "time" / peer.LOG_NAME).is_file()
 
 
+def _small_collapse_bed(tmp_path):
+    """A 4 x 2 x 2 column of 50-60 mm spheres in a 0.3 m periodic slice, floor and two x walls."""
+    rng = np.random.default_rng(7)
+    grid = np.stack(np.meshgrid(np.arange(4), np.arange(2), np.arange(2), indexing="ij"), -1)
+    pos = 0.07 + 0.13 * grid.reshape(-1, 3).astype(float)
+    pos[:, 1] = 0.075 + 0.15 * grid.reshape(-1, 3)[:, 1]
+    diam = rng.uniform(0.05, 0.06, pos.shape[0])
+    params = peer.GranularParameters(youngs_modulus=5e7, timestep=5e-5)
+    planes = [(2, 0.0), (0, 0.0), (0, 1.0)]
+    return peer.save_collapse_bed(
+        tmp_path, pos, diam, (0.0, 0.0, 0.0), (1.0, 0.3, 0.6), planes, params, "test"
+    )
+
+
+def test_collapse_bed_refuses_y_slabs_narrower_than_the_contact_reach(tmp_path):
+    bed = _small_collapse_bed(tmp_path)
+    # 0.3 m / 5 ranks = 0.06 m < 0.06 m x 1.1 (diameter and skin): refused before LIGGGHTS runs
+    with pytest.raises(ValueError, match="narrower than the contact reach"):
+        peer.time_liggghts(bed, 10, 5, tmp_path / "time")
+    assert not (tmp_path / "time" / "in.liggghts").exists()
+
+
+@needs_liggghts
+def test_collapse_bed_splits_the_slice_across_y_on_two_ranks(tmp_path):
+    bed = _small_collapse_bed(tmp_path)
+    result = peer.time_liggghts(bed, 100, 2, tmp_path / "time")
+    assert result["n_particles"] == 16 and result["ranks"] == 2
+    assert "processors 1 * 1" in (tmp_path / "time" / "in.liggghts").read_text()
+    assert "1 by 2 by 1 MPI processor grid" in (tmp_path / "time" / peer.LOG_NAME).read_text()
+    assert result["rebuilds"] is not None
+
+
 @needs_liggghts
 def test_small_clump_bed_settles_and_times(tmp_path):
     if not peer.liggghts_has_style("Fix styles", "multisphere"):
