@@ -68,7 +68,11 @@ def posts(monkeypatch):
     calls = []
 
     def fake_post(dirs, reference, twins=None):
-        calls.append([Path(d).name for d in dirs] + [f"twin:{Path(d).name}" for d in twins or ()])
+        # one twin or None per folder (cli._post's interface): the recorder lists the twins
+        calls.append(
+            [Path(d).name for d in dirs]
+            + [f"twin:{Path(d).name}" for d in twins or () if d is not None]
+        )
         for d in dirs:
             (Path(d) / "results").mkdir(exist_ok=True)
             (Path(d) / "results" / "report.md").write_text("report\n")
