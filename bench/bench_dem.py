@@ -25,7 +25,7 @@ Usage: ``python bench/bench_dem.py [--steps N] [--collapse-steps N] [--repeats K
 import argparse
 import csv
 import dataclasses
-import datetime
+import io
 import math
 import os
 import sys
@@ -42,6 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import liggghts_peer as lp  # noqa: E402
 import provenance  # noqa: E402
 
+from dem.atomic_write import write_text_atomic  # noqa: E402
 from dem.material import ContactMaterial  # noqa: E402
 from dem.shapes import union_mass_properties  # noqa: E402
 from dem.simulation import Simulation  # noqa: E402
@@ -283,21 +284,20 @@ def main(argv=None):
     DOCS.mkdir(parents=True, exist_ok=True)
     every = set(args.beds) == {"spheres", "clumps", "collapse"} and not args.quick
     stem = "dem_vs_liggghts" if every else "dem_vs_liggghts_" + "_".join(sorted(args.beds))
-    with open(DOCS / f"{stem}.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    load1 = os.getloadavg()[0]
-    with open(DOCS / f"{stem}.md", "w") as fh:
-        fh.write(
-            f"Generated {datetime.date.today().isoformat()} at commit {provenance.commit()} "
-            f"by `python bench/bench_dem.py {' '.join(argv if argv is not None else sys.argv[1:])}`"
-            f"; load average {load0:.2f} before and {load1:.2f} after, "
-            f"{os.cpu_count()} cores, {lp.liggghts_version()}.\n\n"
-        )
-        fh.write("| " + " | ".join(rows[0]) + " |\n|" + "---|" * len(rows[0]) + "\n")
-        for r in rows:
-            fh.write("| " + " | ".join(str(v) for v in r.values()) + " |\n")
+    table = io.StringIO(newline="")
+    w = csv.DictWriter(table, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    write_text_atomic(DOCS / f"{stem}.csv", table.getvalue())
+    command = "python bench/bench_dem.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    md = [
+        f"{provenance.generated(command, load0, os.getloadavg()[0])}, {lp.liggghts_version()}.",
+        "",
+        "| " + " | ".join(rows[0]) + " |",
+        "|" + "---|" * len(rows[0]),
+        *("| " + " | ".join(str(v) for v in r.values()) + " |" for r in rows),
+    ]
+    write_text_atomic(DOCS / f"{stem}.md", "\n".join(md) + "\n")
     return 0
 
 

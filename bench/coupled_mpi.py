@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import argparse
 import csv
-import datetime
+import io
 import json
 import math
 import os
@@ -48,6 +48,7 @@ import provenance  # noqa: E402
 from coupling.foam.case import cell_count  # noqa: E402
 from coupling.runs.coupled_driver import TIMING_KEYS, CoupledRun  # noqa: E402
 from coupling.scene.schema import scene_from_dict  # noqa: E402
+from dem.atomic_write import write_text_atomic  # noqa: E402
 
 DOCS = ROOT / "docs" / "bench"
 SCENE = ROOT / "scenes" / "quick_spheres.toml"
@@ -108,10 +109,11 @@ def write(rows, load, args, n_cells):
     """Write the csv of every run and the markdown table of the medians."""
     DOCS.mkdir(parents=True, exist_ok=True)
     stem = "coupled_mpi_concurrent" if args.concurrent else "coupled_mpi"
-    with open(DOCS / f"{stem}.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    table = io.StringIO(newline="")
+    w = csv.DictWriter(table, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    write_text_atomic(DOCS / f"{stem}.csv", table.getvalue())
     key = "step_s" if args.concurrent else "fluid_s_per_step"
     med = _median_rows(rows, key)
     base = med[1][key]
@@ -120,9 +122,10 @@ def write(rows, load, args, n_cells):
     lines = [
         f"# Coupled fluid on MPI ranks: strong scaling 1 -> 2 ranks, {order} exchange order",
         "",
-        f"Generated {datetime.date.today().isoformat()} at commit {provenance.commit()} by `python "
-        f"bench/coupled_mpi.py --repeats {args.repeats} --end {args.end}{flag}`; load average "
-        f"{load[0]:.2f} before and {load[1]:.2f} after, {os.cpu_count()} cores. Scene: "
+        provenance.generated(
+            f"python bench/coupled_mpi.py --repeats {args.repeats} --end {args.end}{flag}", *load
+        )
+        + ". Scene: "
         f"`scenes/quick_spheres.toml` with `coupled.cell_size = {CELL_SIZE}` ({n_cells} "
         f"cells), {order} exchange order, every run from the same cached packing; medians over "
         "the repeats (runs alternate 1, 2, 1, 2 ranks), per macro step over the steps after "
@@ -143,7 +146,7 @@ def write(rows, load, args, n_cells):
             f"{m['mapping_s_per_step']:.3g} | {m['solver_cpu_s']:.1f} | {m['loop_s']:.1f} | "
             f"{m['case_s']:.1f} | {m['reconstruct_s']:.1f} | {m['repeats']} |"
         )
-    (DOCS / f"{stem}.md").write_text("\n".join(lines) + "\n")
+    write_text_atomic(DOCS / f"{stem}.md", "\n".join(lines) + "\n")
     return lines
 
 

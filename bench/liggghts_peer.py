@@ -966,9 +966,8 @@ def time_liggghts(
     params = bed_parameters(bed_file)
     diameter = bed["diameter"]
     _check_positive("diameter", diameter)
-    work_dir = Path(work_dir).resolve()
-    work_dir.mkdir(parents=True, exist_ok=True)
-    if payload["kind"] == "collapse":
+    collapse = payload["kind"] == "collapse"
+    if collapse:
         reach = diameter * (1.0 + params.skin_fraction)
         slab = (bed["box_hi"][1] - bed["box_lo"][1]) / n_ranks
         if slab < reach:
@@ -976,10 +975,10 @@ def time_liggghts(
                 f"{n_ranks} ranks split the collapse bed's y into slabs of {slab:.4g} m, "
                 f"narrower than the contact reach {reach:.4g} m"
             )
-        lines = _header_lines(periodic_y=True, grid="1 * 1")
-    else:
-        lines = _header_lines()
-    if payload["kind"] == "collapse":
+    work_dir = Path(work_dir).resolve()
+    work_dir.mkdir(parents=True, exist_ok=True)
+    lines = _header_lines(periodic_y=collapse, grid="1 * 1" if collapse else "* * 1")
+    if collapse:
         positions = np.asarray(bed["positions"], dtype=float)
         write_text_atomic(
             work_dir / "bed.data",

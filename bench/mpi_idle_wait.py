@@ -19,7 +19,6 @@ Usage: ``python bench/mpi_idle_wait.py [--ranks 2] [--wait 3] [--repeats 3]``
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import re
 import shutil
@@ -35,6 +34,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 import provenance  # noqa: E402
 
 from coupling.foam.runner import mpirun_prefix  # noqa: E402
+from dem.atomic_write import write_text_atomic  # noqa: E402
 
 SOURCE = ROOT / "bench" / "mpi_idle_wait.c"
 BINARY = ROOT / "build" / "bench" / "mpi_idle_wait"
@@ -82,6 +82,7 @@ def with_busy(n_busy, fn):
 
 
 def main(argv=None):
+    """Measure every setting with and without busy processes and write the table."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--ranks", type=int, default=2)
     p.add_argument("--wait", type=float, default=3.0, help="rank 0's wait, s")
@@ -101,10 +102,13 @@ def main(argv=None):
     lines = [
         "# CPU time of MPI ranks waiting for rank 0",
         "",
-        f"Generated {datetime.date.today().isoformat()} at commit {provenance.commit()} by `python "
-        f"bench/mpi_idle_wait.py --ranks {args.ranks} --wait {args.wait:g} --repeats "
-        f"{args.repeats}`; load average {load0:.2f} before and {load1:.2f} after, "
-        f"{cores} cores. Rank 0 sleeps {args.wait:g} s, ranks 1..{args.ranks - 1} "
+        provenance.generated(
+            f"python bench/mpi_idle_wait.py --ranks {args.ranks} --wait {args.wait:g} "
+            f"--repeats {args.repeats}",
+            load0,
+            load1,
+        )
+        + f". Rank 0 sleeps {args.wait:g} s, ranks 1..{args.ranks - 1} "
         "wait in MPI_Bcast (`bench/mpi_idle_wait.c`), started as the solver is "
         "(`mpirun -np N --oversubscribe`). CPU s per wall s of the waiting ranks: 1 is a "
         "whole core spent on waiting.",
@@ -118,7 +122,7 @@ def main(argv=None):
             f"{max(vals):.2f} | {len(vals)} |"
         )
     DOCS.parent.mkdir(parents=True, exist_ok=True)
-    DOCS.write_text("\n".join(lines) + "\n")
+    write_text_atomic(DOCS, "\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
 

@@ -18,7 +18,6 @@ Usage: ``python bench/profile_dem.py [--bed collapse] [--steps 4000] [--threads 
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import sys
 import time
@@ -134,7 +133,7 @@ def main(argv=None):
     load1 = os.getloadavg()[0]
     per_rebuild = (
         1e9
-        * result["phases"].get("list rebuild (with spatial sort)", 0.0)
+        * result["phases"].get(METHODS["_rebuild"], 0.0)
         / max(result["rebuilds"], 1)
         / result["n_spheres"]
     )
@@ -142,9 +141,8 @@ def main(argv=None):
     lines = [
         f"# Where the DEM step's time goes: {args.bed} bed, {args.threads} thread(s)",
         "",
-        f"Generated {datetime.date.today().isoformat()} at commit {provenance.commit()} by "
-        f"`python bench/profile_dem.py {command}`; load average {load0:.2f} before and "
-        f"{load1:.2f} after, {os.cpu_count()} cores. {result['n_spheres']} spheres, "
+        provenance.generated(f"python bench/profile_dem.py {command}", load0, load1)
+        + f". {result['n_spheres']} spheres, "
         f"{result['n_steps']} steps after 20 of warm-up, {result['rebuilds']} list rebuilds "
         f"(one per {result['n_steps'] / max(result['rebuilds'], 1):.0f} steps, "
         f"{per_rebuild:.0f} ns per sphere each), {result['pairs_per_sphere']:.2f} listed pairs "

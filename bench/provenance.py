@@ -1,5 +1,8 @@
-"""Where a benchmark table comes from: the checkout's commit, for the table's header line."""
+"""Where a benchmark table comes from: the date, the checkout's commit, the command and the
+machine's load, for the table's header line."""
 
+import datetime
+import os
 import subprocess
 from pathlib import Path
 
@@ -21,3 +24,20 @@ def commit():
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("+changes" if dirty else "")
+
+
+def generated(command, load_before, load_after):
+    """The opening of a bench table's header line: date, commit, command, load and cores.
+
+    Parameters
+    ----------
+    command : str
+        The command that made the table, as a user would type it.
+    load_before, load_after : float
+        One-minute load average before and after the measurement.
+    """
+    return (
+        f"Generated {datetime.date.today().isoformat()} at commit {commit()} by `{command}`; "
+        f"load average {load_before:.2f} before and {load_after:.2f} after, "
+        f"{os.cpu_count()} cores"
+    )
