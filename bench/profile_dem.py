@@ -6,7 +6,9 @@ steps of warm-up (JIT compilation, the first rebuild), with every kernel that
 :class:`dem.simulation.Simulation` calls wrapped by a wall-clock timer: the half kick, the
 drift, the sphere placement, the rebuild test, the list rebuild (with the spatial sort), the
 refresh of what follows from the list (pair work ranges, wall candidates), the pair forces,
-the wall forces, the gather + half kick + speed check, and the state check. The timers cost
+the wall forces, the gather + half kick + speed check, and the state check; the rebuild's
+row is split into its kernels (binning, pair search, compaction, history carried over and
+renumbered) and the spatial sort. The timers cost
 about 1 microsecond per call, under 1 ns per particle-step on these beds; what they do not
 cover is reported as "Python between the kernels". Prints ns per particle-step per phase and
 per rebuild, and writes ``docs/bench/dem_profile_<bed>_<threads>t.md`` with the date, the
@@ -29,6 +31,7 @@ import bench_dem  # noqa: E402
 import liggghts_peer as lp  # noqa: E402
 import provenance  # noqa: E402
 
+import dem.neighbours as neighbours_module  # noqa: E402
 import dem.simulation as simulation_module  # noqa: E402
 from dem.atomic_write import write_text_atomic  # noqa: E402
 
@@ -40,6 +43,14 @@ KERNELS = {
     "pair_forces": "pair forces",
     "wall_forces": "wall forces",
     "gather_and_kick": "gather + half kick + speed check",
+}
+#: Kernels of the list rebuild, from :mod:`dem.neighbours`: parts of the rebuild phase.
+REBUILD_KERNELS = {
+    "bin_spheres": "binning into cells",
+    "_scan_pairs": "pair search",
+    "compact_rows": "row compaction",
+    "carry_history": "history carried over",
+    "remap_history": "history renumbered after a sort",
 }
 #: Methods of the Simulation (or its neighbour list) timed as phases.
 METHODS = {
@@ -74,12 +85,17 @@ def profile(bed_file, n_steps, n_threads):
     sim = bench_dem.gravelfoam_simulation(bed_file, n_threads)
     sim.step(20)  # JIT compilation and the first rebuild out of the profile
     totals = {}
+    parts = {}
     saved = {name: getattr(simulation_module, name) for name in KERNELS}
+    saved_nl = {name: getattr(neighbours_module, name) for name in REBUILD_KERNELS}
     try:
         for name, phase in KERNELS.items():
             setattr(simulation_module, name, _timed(saved[name], totals, phase))
+        for name, part in REBUILD_KERNELS.items():
+            setattr(neighbours_module, name, _timed(saved_nl[name], parts, part))
         for name, phase in METHODS.items():
             setattr(sim, name, _timed(getattr(sim, name), totals, phase))
+        sim._spatial_sort = _timed(sim._spatial_sort, parts, "spatial sort")
         nl = sim.neighbours
         nl.needs_rebuild = _timed(nl.needs_rebuild, totals, "rebuild test")
         builds0 = nl.n_builds
@@ -89,8 +105,11 @@ def profile(bed_file, n_steps, n_threads):
     finally:
         for name, fn in saved.items():
             setattr(simulation_module, name, fn)
+        for name, fn in saved_nl.items():
+            setattr(neighbours_module, name, fn)
     return {
         "phases": totals,
+        "rebuild_parts": parts,
         "wall_s": wall,
         "n_spheres": sim.spheres.n,
         "n_steps": n_steps,
@@ -107,6 +126,13 @@ def _table(result):
     rows = ["| phase | ns per particle-step | share |", "|---|---|---|"]
     for name, s in phases.items():
         rows.append(f"| {name} | {s * scale:.1f} | {100 * s / result['wall_s']:.1f} % |")
+        if name != METHODS["_rebuild"]:
+            continue
+        parts = dict(sorted(result["rebuild_parts"].items(), key=lambda kv: -kv[1]))
+        parts["rest of the rebuild (allocation, Python)"] = s - sum(parts.values())
+        for part, t in parts.items():
+            share = 100 * t / result["wall_s"]
+            rows.append(f"| - of which {part} | {t * scale:.1f} | {share:.1f} % |")
     rows.append(f"| **step** | **{result['wall_s'] * scale:.1f}** | 100 % |")
     return rows
 

@@ -316,6 +316,7 @@ def pair_forces(
     """
     mu = law[3]
     rolling = law[5] > 0.0 and hist.shape[1] >= 6
+    half_period = 0.5 * period_y
     n_chunks = chunks.shape[0] - 1
     for c in prange(n_chunks):
         hi = chunks[c + 1]
@@ -343,7 +344,8 @@ def pair_forces(
                 dx = sph_state[j, 0] - xi
                 dy = sph_state[j, 1] - yi
                 dz = sph_state[j, 2] - zi
-                if period_y > 0.0:
+                # minimum image, the division only where it changes dy (|dy| > period / 2)
+                if period_y > 0.0 and abs(dy) > half_period:
                     dy -= period_y * np.rint(dy / period_y)
                 rj = sph_state[j, 3]
                 rsum = ri + rj

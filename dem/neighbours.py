@@ -5,17 +5,21 @@ in CSR form: ``row_start`` (S + 1,) and ``neighbours`` (P,), j ascending within 
 It is rebuilt when some sphere has moved more than half the skin since the last build, so
 no contact can be missed in between. Periodicity along y uses the minimum image.
 
-Cells and reach: the cells are :data:`CELL_DIVISIONS` times finer than the largest cut-off
-(largest diameter + skin), and sphere i scans, along each axis, the cells within
+Cells and reach: the cells are 1, 2 or 3 times finer than the largest cut-off (largest
+diameter + skin), and sphere i scans, along each axis, the cells within
 ``ceil((r_i + r_max + skin) / h)`` of its own (``h`` that axis's cell size): the farthest a
-partner's cell can be. In a mixture of sizes (gravel: 23-106 mm member spheres) a small
-sphere so looks at a few times fewer candidates than through cells of the largest cut-off,
-and the list is the same set of pairs, rows sorted, whatever the cells (the memory order of
-the bodies keeps to cells of the cut-off: ``cutoff_n_cells``), so a run is the same bit for
-bit. The rows are filled in one pass into the room the last build needed, plus a quarter,
-and compacted; only a build where some row outgrows it scans a second time. Measured on the
-quick gravel's packed block (11,200 spheres of 5-sphere clumps, one thread, 2026-12-18): a
-build took 75 ms with cut-off cells and a count pass before the fill pass, 28 ms now.
+partner's cell can be. Finer cells let a small sphere of a wide mixture look at fewer
+candidates, coarser ones cost fewer cell rows per sphere; which wins depends on the bed
+(pair search per sphere, one thread, 2026-12-25, cells 1 / 2 / 3 times finer: the quick
+gravel's packed clumps, members 23-106 mm, 4590 / 3960 / 3400 ns; the paper slice's
+collapsing spheres, 40-120 mm, 1640 / 1800 / 1970 ns; a settled bed of equal spheres 510 /
+760 / 1040 ns). So the list times each division on its builds 2 to 4 and keeps the fastest,
+and tries again every :data:`RETUNE_EVERY` builds (a packing turns into a flow). The list is
+the same set of pairs, rows sorted, whatever the cells (the memory order of the bodies keeps
+to cells of the cut-off: ``cutoff_n_cells``), so the choice, which follows the machine's
+timing, never changes a result: a run is the same bit for bit. The rows are filled in one
+pass into the room the last build needed, plus a quarter, and compacted; only a build where
+some row outgrows it scans a second time.
 
 Which cells a sphere scans on cells of the cut-off (the device path, :mod:`dem.cuda`, with
 :func:`cell_offsets`; the list here does the same with its reach, :func:`reach_offsets`):
@@ -31,14 +35,19 @@ the skin, so their springs were already zero).
 """
 
 import math
+import time
 
 import numpy as np
 from numba import prange
 
 from dem.jit import kernel, parallel_kernel
 
-#: Cells per largest cut-off (largest diameter + skin) along each axis.
-CELL_DIVISIONS = 3
+#: Cells per largest cut-off (largest diameter + skin) along each axis that the list tries,
+#: one per build, and the one it starts with (the last).
+CELL_DIVISIONS = (1, 2, 3)
+#: Builds between two rounds of trials of :data:`CELL_DIVISIONS` (the first round: builds
+#: 2 to 4).
+RETUNE_EVERY = 400
 #: Smallest room per row of the one-pass build (partners j > i of one sphere).
 ROW_CAPACITY_MIN = 16
 
@@ -146,8 +155,7 @@ def bin_spheres(sph_pos, lower, inv_cell, n_cells, period_y, cell_start, cell_it
 
 @parallel_kernel
 def _scan_pairs(
-    sph_pos,
-    sph_radius,
+    sph_xyzr,
     sph_body,
     lower,
     inv_cell,
@@ -165,10 +173,8 @@ def _scan_pairs(
 
     Parameters
     ----------
-    sph_pos : ndarray, shape (S, 3)
-        Sphere centres, m.
-    sph_radius : ndarray, shape (S,)
-        Radii, m.
+    sph_xyzr : ndarray, shape (S, 4)
+        Sphere centres (m) and radii (m) side by side: one cache line per candidate.
     sph_body : ndarray, shape (S,)
         Body of each sphere (pairs of one body are not listed).
     lower, inv_cell, n_cells, period_y
@@ -187,16 +193,16 @@ def _scan_pairs(
     counts : ndarray, shape (S,), int64
         Output: the row lengths.
     """
-    n = sph_pos.shape[0]
+    n = sph_xyzr.shape[0]
     half_period = 0.5 * period_y
     r_max = 0.0
     for i in range(n):
-        r_max = max(r_max, sph_radius[i])
+        r_max = max(r_max, sph_xyzr[i, 3])
     for i in prange(n):
-        xi = sph_pos[i, 0]
-        yi = sph_pos[i, 1]
-        zi = sph_pos[i, 2]
-        ri = sph_radius[i]
+        xi = sph_xyzr[i, 0]
+        yi = sph_xyzr[i, 1]
+        zi = sph_xyzr[i, 2]
+        ri = sph_xyzr[i, 3]
         bi = sph_body[i]
         cx, cy, cz = _cell_of(xi, yi, zi, lower, inv_cell, n_cells, period_y)
         # the farthest cell a partner within ri + r_max + skin can sit in, per axis
@@ -223,17 +229,17 @@ def _scan_pairs(
                 x_hi = min(cx + kx, n_cells[0] - 1)
                 for q in range(cell_start[row + x_lo], cell_start[row + x_hi + 1]):
                     j = cell_items[q]
-                    if j <= i or sph_body[j] == bi:
+                    if j <= i:
                         continue
-                    dx = sph_pos[j, 0] - xi
-                    dy = sph_pos[j, 1] - yi
-                    dz = sph_pos[j, 2] - zi
+                    dx = sph_xyzr[j, 0] - xi
+                    dy = sph_xyzr[j, 1] - yi
+                    dz = sph_xyzr[j, 2] - zi
                     # minimum image: the same as dy -= period_y * rint(dy / period_y), whose
                     # result differs from dy only where |dy| > period_y / 2
                     if period_y > 0.0 and abs(dy) > half_period:
                         dy -= period_y * np.rint(dy / period_y)
-                    cut = ri + sph_radius[j] + skin
-                    if dx * dx + dy * dy + dz * dz < cut * cut:
+                    cut = ri + sph_xyzr[j, 3] + skin
+                    if dx * dx + dy * dy + dz * dz < cut * cut and sph_body[j] != bi:
                         if k < capacity:
                             neighbours[base + k] = j
                         k += 1
@@ -399,18 +405,18 @@ class VerletList:
         self.period_y = float(period_y)
         cut = max_diameter + skin
         extent = upper - self.lower
-        n = np.maximum(np.floor(extent * CELL_DIVISIONS / cut).astype(np.int64), 1)
         if self.period_y > 0.0:
             if self.period_y < 2.0 * cut:
                 raise ValueError(
                     f"periodic width {self.period_y:.4g} m is below twice the neighbour "
                     f"cut-off {cut:.4g} m (largest diameter + skin): widen the slice"
                 )
-        # cap the grid at ~8 M cells; coarser cells stay correct
-        while np.prod(n) > 8_000_000:
-            n = np.maximum(n // 2, 1)
-        self.n_cells = n
-        self.inv_cell = n / extent
+        self._cut = cut
+        self._extent = extent
+        #: cells per cut-off of the list's grid now, and the last search time of each (s)
+        self.division = CELL_DIVISIONS[-1]
+        self.search_time = {}
+        self.use_division(self.division)
         #: the grid of cells of the cut-off (at least one per axis, at most ~8 M): it orders
         #: the bodies in memory (:meth:`dem.simulation.Simulation._spatial_sort`), independent
         #: of the list's finer cells, so the memory order and every sum stay the same, and the
@@ -420,7 +426,6 @@ class VerletList:
             n_cut = np.maximum(n_cut // 2, 1)
         self.cutoff_n_cells = n_cut
         self.cutoff_inv_cell = n_cut / extent
-        self.cell_start = np.zeros(int(np.prod(n)) + 1, dtype=np.int64)
         self.history_width = history_width
         self.row_start = None
         self.neighbours = np.zeros(0, dtype=np.int32)
@@ -428,6 +433,25 @@ class VerletList:
         self.ref_pos = None
         self.n_builds = 0
         self._row_capacity = ROW_CAPACITY_MIN
+
+    def use_division(self, division):
+        """Set the list's grid to ``division`` cells per cut-off along each axis (capped at
+        ~8 M cells; coarser cells stay correct)."""
+        n = np.maximum(np.floor(self._extent * division / self._cut).astype(np.int64), 1)
+        while np.prod(n) > 8_000_000:
+            n = np.maximum(n // 2, 1)
+        self.division = division
+        self.n_cells = n
+        self.inv_cell = n / self._extent
+        self.cell_start = np.zeros(int(np.prod(n)) + 1, dtype=np.int64)
+
+    def _pick_division(self):
+        """Before a build: the next division on trial, or, after a round, the fastest."""
+        k = (self.n_builds - 1) % RETUNE_EVERY
+        if self.n_builds >= 1 and k < len(CELL_DIVISIONS):
+            self.use_division(CELL_DIVISIONS[k])
+        elif self.n_builds >= 1 and k == len(CELL_DIVISIONS):
+            self.use_division(min(self.search_time, key=self.search_time.get))
 
     def needs_rebuild(self, sph_pos):
         """True when some sphere moved more than half the skin since the last build."""
@@ -438,6 +462,8 @@ class VerletList:
 
     def build(self, sph_pos, sph_radius, sph_body, new_index=None):
         """Rebuild the list; ``new_index`` renumbers the old history after a spatial sort."""
+        self._pick_division()
+        t_search = time.perf_counter()
         n = sph_pos.shape[0]
         items = np.empty(n, dtype=np.int64)
         bin_spheres(
@@ -451,9 +477,11 @@ class VerletList:
         )
         counts = np.zeros(n, dtype=np.int64)
         start = np.zeros(n + 1, dtype=np.int64)
+        xyzr = np.empty((n, 4))
+        xyzr[:, :3] = sph_pos
+        xyzr[:, 3] = sph_radius
         args = (
-            sph_pos,
-            sph_radius,
+            xyzr,
             sph_body,
             self.lower,
             self.inv_cell,
@@ -478,6 +506,7 @@ class VerletList:
             nbr = np.empty(int(start[-1]), dtype=np.int32)
             _scan_pairs(*args, start, nbr, longest, counts)
         self._row_capacity = max(ROW_CAPACITY_MIN, longest + longest // 4 + 1)
+        self.search_time[self.division] = time.perf_counter() - t_search
         hist = np.empty((nbr.shape[0], self.history_width))
         if self.row_start is None or self.row_start.shape[0] != n + 1 and new_index is None:
             hist[:] = 0.0

@@ -219,3 +219,25 @@ def test_dry_collapse_in_a_two_cell_walled_slice_creates_no_energy():
     rise = np.diff(e).max()
     assert rise < 1e-3 * e[0], f"energy rose by {rise / e[0]:.3g} of the initial energy"
     assert e[-1] < 0.95 * e[0]  # the block did collapse (and dissipate)
+
+
+def test_list_tries_each_cell_division_and_keeps_the_fastest():
+    """Builds 2 to 4 search with cells 1, 2 and 3 times finer than the cut-off, build 5 and
+    on with the fastest of them; every build lists the same pairs (brute force), so the
+    choice, which follows the machine's timing, cannot change a run."""
+    import dem.neighbours as neighbours
+
+    c = cases.dense_cloud(7, (3, 3, 3), True, n_bodies=160, max_members=4)
+    pos, radius, body = c["pos"], c["radius"], c["body"]
+    nl = VerletList(c["lower"], c["upper"], 2 * radius.max(), cases.SKIN, c["period"], 3)
+    expected = cases.brute_pairs(pos, radius, body, cases.SKIN, c["period"])
+    used = []
+    for k in range(6):
+        nl.build(pos, radius, body)
+        used.append(nl.division)
+        assert _listed_pairs(nl) == expected
+        if k == 3:  # the round of trials is over: the times the choice is made from
+            trials = dict(nl.search_time)
+    assert used[:4] == [neighbours.CELL_DIVISIONS[-1], *neighbours.CELL_DIVISIONS]
+    assert sorted(trials) == sorted(neighbours.CELL_DIVISIONS)
+    assert used[4] == used[5] == min(trials, key=trials.get)
