@@ -10,7 +10,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def commit():
-    """The checkout's short commit, with ``+changes`` when tracked files differ from it
+    """The checkout's short commit, with ``+changes`` when tracked files other than the bench
+    tables themselves (``docs/bench``, which a bench rewrites as it goes) differ from it
     (``unknown`` outside a git checkout)."""
     try:
         head = subprocess.run(
@@ -20,7 +21,12 @@ def commit():
             text=True,
             check=True,
         ).stdout.strip()
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD"], cwd=ROOT).returncode != 0
+        dirty = (
+            subprocess.run(
+                ["git", "diff", "--quiet", "HEAD", "--", ".", ":(exclude)docs/bench"], cwd=ROOT
+            ).returncode
+            != 0
+        )
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("+changes" if dirty else "")
