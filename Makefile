@@ -2,7 +2,7 @@
 #   make case   - set up, then generate, run and post-process the default scene pair (coupled
 #                 CFD-DEM, each beside its quiescent-water twin)
 #   make case-quiescent - the same pair in quiescent water only, each run to rest
-#   make test   - set up, then run the whole test suite
+#   make test   - set up (LIGGGHTS too where it can), then run the whole test suite
 #   make bench  - speed-against-error benchmarks (bench/)
 SHELL := /bin/bash
 PYTHON ?= python3
@@ -58,7 +58,10 @@ case: setup
 case-quiescent: venv
 	$(VENV)/bin/gravelfoam case $(SCENES_QUIESCENT) --out $(OUT) --jobs $(JOBS) --seeds $(SEEDS)
 
+# LIGGGHTS is the peer of the DEM's comparison tests (tests/test_liggghts_peer.py): installed
+# when it can be (root), else those tests are skipped, with the reason in pytest's summary
 test: setup
+	@$(MAKE) --no-print-directory liggghts || echo "make test: LIGGGHTS not installed, its peer tests will be skipped" >&2
 	$(PY) -m pytest $(PYTEST_ARGS)
 
 bench: setup liggghts
