@@ -23,9 +23,7 @@ Usage: ``python bench/bench_dem.py [--steps N] [--collapse-steps N] [--repeats K
 """
 
 import argparse
-import csv
 import dataclasses
-import io
 import math
 import os
 import sys
@@ -42,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import liggghts_peer as lp  # noqa: E402
 import provenance  # noqa: E402
 
-from dem.atomic_write import write_text_atomic  # noqa: E402
+from dem.atomic_write import write_csv_atomic, write_text_atomic  # noqa: E402
 from dem.material import ContactMaterial  # noqa: E402
 from dem.shapes import union_mass_properties  # noqa: E402
 from dem.simulation import Simulation  # noqa: E402
@@ -284,11 +282,7 @@ def main(argv=None):
     DOCS.mkdir(parents=True, exist_ok=True)
     every = set(args.beds) == {"spheres", "clumps", "collapse"} and not args.quick
     stem = "dem_vs_liggghts" if every else "dem_vs_liggghts_" + "_".join(sorted(args.beds))
-    table = io.StringIO(newline="")
-    w = csv.DictWriter(table, fieldnames=list(rows[0]))
-    w.writeheader()
-    w.writerows(rows)
-    write_text_atomic(DOCS / f"{stem}.csv", table.getvalue())
+    write_csv_atomic(DOCS / f"{stem}.csv", rows)
     command = "python bench/bench_dem.py " + " ".join(argv if argv is not None else sys.argv[1:])
     md = [
         f"{provenance.generated(command, load0, os.getloadavg()[0])}, {lp.liggghts_version()}.",

@@ -27,8 +27,6 @@ FOLDER]`` (``make bench-mpi``).
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import math
 import os
@@ -48,7 +46,7 @@ import provenance  # noqa: E402
 from coupling.foam.case import cell_count  # noqa: E402
 from coupling.runs.coupled_driver import TIMING_KEYS, CoupledRun  # noqa: E402
 from coupling.scene.schema import scene_from_dict  # noqa: E402
-from dem.atomic_write import write_text_atomic  # noqa: E402
+from dem.atomic_write import write_csv_atomic, write_text_atomic  # noqa: E402
 
 DOCS = ROOT / "docs" / "bench"
 SCENE = ROOT / "scenes" / "quick_spheres.toml"
@@ -109,11 +107,7 @@ def write(rows, load, args, n_cells):
     """Write the csv of every run and the markdown table of the medians."""
     DOCS.mkdir(parents=True, exist_ok=True)
     stem = "coupled_mpi_concurrent" if args.concurrent else "coupled_mpi"
-    table = io.StringIO(newline="")
-    w = csv.DictWriter(table, fieldnames=list(rows[0]))
-    w.writeheader()
-    w.writerows(rows)
-    write_text_atomic(DOCS / f"{stem}.csv", table.getvalue())
+    write_csv_atomic(DOCS / f"{stem}.csv", rows)
     key = "step_s" if args.concurrent else "fluid_s_per_step"
     med = _median_rows(rows, key)
     base = med[1][key]

@@ -10,6 +10,8 @@ exchange with the fluid solver renames its message headers by a fixed name that 
 know, without ``fsync``: that is a step of the protocol, see ``docs/exchange_protocol.md``.)
 """
 
+import csv
+import io
 import json
 import os
 from collections.abc import Callable
@@ -64,3 +66,17 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
 def write_json_atomic(path: str | os.PathLike, data, indent: int = 1) -> Path:
     """Write ``data`` as JSON (``indent`` spaces) to ``path`` atomically."""
     return write_text_atomic(path, json.dumps(data, indent=indent))
+
+
+def write_csv_atomic(path: str | os.PathLike, rows, fieldnames=None) -> Path:
+    """Write ``rows`` (dicts, one per line) as CSV with a header to ``path`` atomically.
+
+    ``fieldnames`` defaults to the keys of the first row; the dialect is the csv module's
+    default (``\r\n`` line ends), as :class:`csv.DictWriter` writes to a file.
+    """
+    rows = list(rows)
+    table = io.StringIO(newline="")
+    writer = csv.DictWriter(table, fieldnames=list(fieldnames or rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    return write_text_atomic(path, table.getvalue())
